@@ -53,6 +53,10 @@ def register(sub) -> None:
     rp.add_argument("--table-states", type=int, help="Q used for the tables (default 10)")
     rp.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2; --quick: 0)")
     rp.add_argument("--epochs", type=int, help="adversarial epochs per HHMM-A fit")
+    rp.add_argument("--baseline-seeds", type=int, metavar="N",
+                    help="run the baselines (crbm erd gpdm) on the first N seeds (default 1)")
+    rp.add_argument("--baseline-option", action="append", default=[], metavar="METHOD.NAME=VALUE",
+                    help="constructor argument of a baseline, e.g. erd.num_steps=500 (repeatable)")
     rp.add_argument("--no-animation", action="store_true", help="skip the GIFs of generated motion")
     rp.set_defaults(func=run_reproduce)
 
@@ -170,6 +174,26 @@ def run_synthesis(args) -> int:
     return 0
 
 
+def _baseline_options(items: list[str]) -> dict:
+    """``["erd.num_steps=500", ...]`` -> ``{"erd": {"num_steps": 500}}`` (values parsed as JSON when they can be)."""
+    import json
+
+    from ..errors import InvalidValueError
+
+    out: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        method, dot, name = key.partition(".")
+        if not sep or not dot or not method or not name:
+            raise InvalidValueError(f"--baseline-option {item!r}: expected METHOD.NAME=VALUE, e.g. erd.num_steps=500")
+        try:
+            parsed = json.loads(value)
+        except ValueError:
+            parsed = value
+        out.setdefault(method, {})[name] = parsed
+    return out
+
+
 def run_reproduce(args) -> int:
     import sys
     from dataclasses import replace
@@ -193,6 +217,10 @@ def run_reproduce(args) -> int:
         changes["adversarial_epochs"] = args.epochs
     if args.no_animation:
         changes["animate"] = False
+    if args.baseline_seeds is not None:
+        changes["baseline_seeds"] = args.baseline_seeds
+    if args.baseline_option:
+        changes["baseline_options"] = _baseline_options(args.baseline_option)
     cfg = replace(cfg, **changes)
     cfg.validate()
     results = reproduce(args.data_dir, args.out, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))

@@ -34,20 +34,29 @@ def _check_sequences(sequences: Sequence[np.ndarray], emission_dim: int | None, 
 
 
 def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx: Sequence[int], *,
-                            frames: str = "first-half", emission_dim: int | None = None) -> dict:
+                            frames: str = "first-half", emission_dim: int | None = None,
+                            subsets: dict[str, Sequence[int]] | None = None) -> dict:
     """Missing-body-part reconstruction (method.md §5.3).
 
     For every sequence ``(T, D)``: hide ``channel_idx`` for the chosen ``frames``
     (``"first-half"`` or ``"all"``), impute with ``model.reconstruct`` from what remains observed,
     score PCC per hidden channel and MSE over hidden entries (z-units).
 
+    Args:
+        subsets: optional named lists of sequence indices (e.g. the cross-subject windows); each
+            non-empty one is also scored alone, from the same imputations, under ``subsets[name]``.
+
     Returns:
         The dict of :func:`posehmm.metrics.reconstruction.reconstruction_scores` (``pcc``,
-        ``mse``, ``pcc_std``, ``mse_std``, ``per_sequence``, ...).
+        ``mse``, ``pcc_std``, ``mse_std``, ``per_sequence``, ...), plus ``subsets`` when asked.
     """
     seqs = _check_sequences(sequences, emission_dim, "reconstruction")
     if len(channel_idx) == 0:
         raise InvalidValueError("reconstruction: the body part to hide has no channels in this model")
+    for name, idx in (subsets or {}).items():
+        bad = [i for i in idx if not 0 <= int(i) < len(seqs)]
+        if bad:
+            raise InvalidValueError(f"reconstruction: subset {name!r} has indices {bad} outside 0..{len(seqs) - 1}")
     triplets = []
     for x in seqs:
         hidden = hide_mask(x.shape[0], x.shape[1], list(channel_idx), frames=frames)
@@ -55,7 +64,11 @@ def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx:
         x_in = np.where(observed, x, 0.0)
         pred = np.asarray(model.reconstruct(x_in, observed), dtype=np.float64)
         triplets.append((x, pred, hidden))
-    return reconstruction_scores(triplets)
+    out = reconstruction_scores(triplets)
+    if subsets:
+        out["subsets"] = {name: reconstruction_scores([triplets[int(i)] for i in idx])
+                          for name, idx in subsets.items() if len(idx)}
+    return out
 
 
 def evaluate_likelihood(model, sequences: Sequence[np.ndarray], *, emission_dim: int | None = None) -> dict:

@@ -1,8 +1,9 @@
 """``posehmm reproduce``: the paper's experiments end to end on a motion-capture directory.
 
 For every action found under the data directory it fits the preprocessing pipeline on a
-documented, trial-disjoint training split, trains every method for a sweep over the number of
-states Q and several seeds, and evaluates
+documented, trial-disjoint training split, trains HMM, HHMM-M and HHMM-A for a sweep over the
+number of states Q and several seeds, and the baselines CRBM, ERD and GPDM (which have no Q) on the
+first ``baseline_seeds`` seeds, and evaluates
 
 * missing-body-part reconstruction (left leg and right arm hidden for the first half of each
   test window; PCC and MSE in z-units; Tables 1-2 and Fig. 1a),
@@ -14,7 +15,8 @@ Splits (see :data:`SPLITS`): walking trains on 35_01-35_08 and tests on 35_09, 3
 subject) and 02_02 (another subject); running trains on 35_17, 35_18 and tests on 35_20 and 09_07
 (another subject); boxing has one long trial (13_17): the first 70 % of its windows train and
 the rest test (time-disjoint); jumping jacks train on the labelled segments of 13_29 and 13_30
-and test on those of 14_14 (another subject). Each cross-subject number is also reported alone.
+and test on those of 14_14 (another subject). Table 1b reports the same- and cross-subject
+windows apart, scored from the same imputations.
 """
 
 from __future__ import annotations
@@ -72,6 +74,9 @@ PAPER = {
 METHOD_LABELS = {"hmm": "HMM", "hhmm-m": "HHMM-M", "hhmm-a": "HHMM-A", "crbm": "CRBM", "erd": "ERD",
                  "gpdm": "GPDM", "tsbn": "TSBN", "training": "Training"}
 HIDE_PARTS = ("left_leg", "right_arm")
+BASELINES = ("crbm", "erd", "gpdm")
+# Column order of the tables: ours first, then every method the paper reports for that metric.
+PAPER_ORDER = ("hmm", "gpdm", "erd", "tsbn", "crbm", "hhmm-m", "hhmm-a", "training")
 
 
 @dataclass
@@ -81,14 +86,15 @@ class ReproduceConfig:
     states: tuple[int, ...] = (3, 5, 8, 10, 12, 15, 20)
     table_states: int = 10
     seeds: tuple[int, ...] = (0, 1, 2)
-    methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a")
+    methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm")
     sweep_methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a")
     actions: tuple[str, ...] | None = None
     window: int = 60
     train_stride: int = 10
     test_stride: int = 30
     adversarial_epochs: int = 30
-    baseline_iters: int | None = None
+    baseline_seeds: int = 1
+    baseline_options: dict = field(default_factory=dict)
     num_generated: int = 100
     animate: bool = True
 
@@ -105,6 +111,22 @@ class ReproduceConfig:
                 raise InvalidValueError(f"numbers of states must be >= 1, got {q}")
         if not self.seeds:
             raise InvalidValueError("at least one seed is needed")
+        if self.baseline_seeds < 1:
+            raise InvalidValueError(f"baseline_seeds must be >= 1, got {self.baseline_seeds}")
+        from ..baselines import METHODS
+
+        for m, opts in self.baseline_options.items():
+            if m not in METHODS:
+                raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(METHODS)}")
+            if not isinstance(opts, dict):
+                raise InvalidValueError(f"baseline_options[{m!r}] must be a dict of constructor arguments")
+            import inspect
+
+            allowed = set(inspect.signature(METHODS[m]).parameters) - {"seed"}
+            unknown = sorted(set(opts) - allowed)
+            if unknown:
+                raise InvalidValueError(f"baseline_options[{m!r}]: unknown argument(s) {', '.join(unknown)}; "
+                                        f"{m} takes {', '.join(sorted(allowed))}")
         if self.adversarial_epochs < 1:
             raise InvalidValueError(f"adversarial epochs must be >= 1, got {self.adversarial_epochs}")
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
@@ -118,8 +140,8 @@ class ReproduceConfig:
 
     @classmethod
     def quick(cls) -> "ReproduceConfig":
-        return cls(states=(5, 10), table_states=10, seeds=(0,), sweep_methods=("hmm", "hhmm-m"),
-                   adversarial_epochs=3, num_generated=20)
+        return cls(states=(5, 10), table_states=10, seeds=(0,), methods=("hmm", "hhmm-m", "hhmm-a"),
+                   sweep_methods=("hmm", "hhmm-m"), adversarial_epochs=3, num_generated=20)
 
 
 # --------------------------------------------------------------------------------------------- data
@@ -139,7 +161,8 @@ def _windows_by_trial(pipeline, motions, stride: int) -> dict[str, list[np.ndarr
 def load_action(split: Split, root: Path, window: int, train_stride: int, test_stride: int):
     """Load, split and preprocess one action.
 
-    Returns ``(pipeline, train_windows, test_windows, cross_subject_windows, skeleton, reference)``:
+    Returns ``(pipeline, train_windows, test_windows, cross_subject, skeleton, reference)``:
+    ``cross_subject`` are the indices into ``test_windows`` of the windows from another subject;
     ``reference`` are non-overlapping training windows (the synthesis reference and Training row;
     overlapping windows would make every training window its own near-duplicate).
     """
@@ -168,8 +191,11 @@ def load_action(split: Split, root: Path, window: int, train_stride: int, test_s
     pipeline = Pipeline.fit(train_m, window=window, stride=test_stride)
     train = [w for ws in _windows_by_trial(pipeline, train_m, train_stride).values() for w in ws]
     test_by = _windows_by_trial(pipeline, test_m, test_stride)
-    test = [w for ws in test_by.values() for w in ws]
-    cross = [w for t, ws in test_by.items() if t in split.cross_subject for w in ws]
+    test, cross = [], []
+    for t, ws in test_by.items():
+        if t in split.cross_subject:
+            cross.extend(range(len(test), len(test) + len(ws)))
+        test.extend(ws)
     reference = [w for ws in _windows_by_trial(pipeline, train_m, window).values() for w in ws]
     return pipeline, train, test, cross, train_m[0].skeleton, reference
 
@@ -177,9 +203,17 @@ def load_action(split: Split, root: Path, window: int, train_stride: int, test_s
 # ------------------------------------------------------------------------------------------ methods
 
 
+# Baselines trained in float32 (neural networks, CD learning); GPDM's GP algebra stays float64.
+_FLOAT32_BASELINES = ("crbm", "erd")
+
+
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
-               adversarial_epochs: int = 30, init_model=None, baseline_iters: int | None = None):
-    """Train one method on model-space windows; returns the fitted model."""
+               adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None):
+    """Train one method on model-space windows; returns the fitted model.
+
+    ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
+    baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD).
+    """
     if method == "hmm":
         from ..models.gaussian_hmm import GaussianHMM
 
@@ -199,26 +233,41 @@ def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: 
 
     if method not in METHODS:
         raise InvalidValueError(f"unknown method {method!r}; choose from hmm, hhmm-m, hhmm-a, {', '.join(METHODS)}")
-    kwargs = {"seed": seed}
-    return METHODS[method](**kwargs).fit(list(train), progress=False)
+    kwargs = {**(baseline_options or {}), "seed": seed}
+    dtype = np.float32 if method in _FLOAT32_BASELINES else np.float64
+    return METHODS[method](**kwargs).fit([np.asarray(w, dtype) for w in train], progress=False)
 
 
-def _recon(model, test, groups) -> dict:
-    out = {}
+def _recon(model, test, groups, subsets: dict[str, list[int]] | None = None) -> dict:
+    """Reconstruction scores per hidden body part and their mean over parts; with ``subsets``
+    (named window indices) also ``out["subsets"][name]`` in the same layout, from the same imputations."""
+    out, sub_out = {}, {name: {} for name, idx in (subsets or {}).items() if idx}
     for part in HIDE_PARTS:
         idx = groups.get(part, [])
         if idx:
-            out[part] = evaluate_reconstruction(model, test, idx)
-    pcc = [v["pcc"] for v in out.values()]
-    mse = [v["mse"] for v in out.values()]
-    out["mean"] = {"pcc": float(np.mean(pcc)) if pcc else float("nan"),
-                   "mse": float(np.mean(mse)) if mse else float("nan")}
+            res = evaluate_reconstruction(model, test, idx, subsets=subsets)
+            for name, r in res.pop("subsets", {}).items():
+                sub_out[name][part] = r
+            out[part] = res
+
+    def mean_over_parts(d: dict) -> dict:
+        pcc = [v["pcc"] for v in d.values()]
+        mse = [v["mse"] for v in d.values()]
+        return {"pcc": float(np.mean(pcc)) if pcc else float("nan"),
+                "mse": float(np.mean(mse)) if mse else float("nan")}
+
+    out["mean"] = mean_over_parts(out)
+    for name, d in sub_out.items():
+        d["mean"] = mean_over_parts(d)
+    if sub_out:
+        out["subsets"] = sub_out
     return out
 
 
 def _strip(rec: dict) -> dict:
     """Reconstruction results without the per-sequence detail (kept small in the JSON)."""
-    return {k: ({kk: vv for kk, vv in v.items() if kk != "per_sequence"} if isinstance(v, dict) else v)
+    return {k: (_strip(v) if k == "subsets" else
+                {kk: vv for kk, vv in v.items() if kk != "per_sequence"} if isinstance(v, dict) else v)
             for k, v in rec.items()}
 
 
@@ -226,10 +275,11 @@ def _strip(rec: dict) -> dict:
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and population std of the finite values (std NaN when fewer than two: no spread to show)."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
     if v.size == 0:
         return float("nan"), float("nan")
-    return float(v.mean()), float(v.std())
+    return float(v.mean()), (float(v.std()) if v.size > 1 else float("nan"))
 
 
 def _fmt(m: float, s: float | None = None) -> str:
@@ -238,36 +288,58 @@ def _fmt(m: float, s: float | None = None) -> str:
     return f"{m:.4f}" if s is None or not np.isfinite(s) else f"{m:.4f} ± {s:.4f}"
 
 
+def _paper_methods(metric: str, actions: Sequence[str]) -> list[str]:
+    """Methods the paper reports for ``metric`` on any of ``actions``, in :data:`PAPER_ORDER`."""
+    have = {m for a in actions for m in PAPER[metric].get(a, {})}
+    return [m for m in PAPER_ORDER if m in have]
+
+
+def _paper_cell(metric: str, action: str, method: str) -> str:
+    p = PAPER[metric].get(action, {}).get(method)
+    return f"{p:.4f}" if p is not None else "–"
+
+
 def build_tables(results: dict) -> dict[str, list[list[str]]]:
-    """Tables 1 (PCC, MSE) and 3 (SSIM) as rows of strings: ours beside the paper's numbers."""
+    """Tables 1 (PCC, MSE), 1b (same- vs cross-subject) and 3 (SSIM) as rows of strings: ours
+    beside every number the paper reports for that metric."""
     tables: dict[str, list[list[str]]] = {}
     actions = list(results["actions"])
     methods = list(results["config"]["methods"])
     for metric in ("pcc", "mse"):
+        paper = _paper_methods(metric, actions)
         head = ["action"] + [f"{METHOD_LABELS.get(m, m)} (ours)" for m in methods] + \
-               [f"{METHOD_LABELS.get(m, m)} (paper)" for m in methods]
+               [f"{METHOD_LABELS.get(m, m)} (paper)" for m in paper]
         rows = [head]
         for a in actions:
             res = results["actions"][a]["table"]
-            row = [a]
-            for m in methods:
-                row.append(_fmt(*res[m][metric]) if m in res else "–")
-            for m in methods:
-                p = PAPER[metric].get(a, {}).get(m)
-                row.append(f"{p:.4f}" if p is not None else "–")
-            rows.append(row)
+            row = [a] + [_fmt(*res[m][metric]) if m in res else "–" for m in methods]
+            rows.append(row + [_paper_cell(metric, a, m) for m in paper])
         tables[f"table1_{metric}"] = rows
+    head = ["action", "test windows"] + [f"{METHOD_LABELS.get(m, m)} PCC / MSE" for m in methods]
+    rows = [head]
+    for a in actions:
+        act = results["actions"][a]
+        for name, n in (("same_subject", act["num_test"] - act["num_cross_subject"]),
+                        ("cross_subject", act["num_cross_subject"])):
+            if not n or not any(f"{name}_pcc" in act["table"].get(m, {}) for m in methods):
+                continue
+            row = [f"{a} ({name.replace('_', '-')})", str(n)]
+            for m in methods:
+                e = act["table"].get(m, {})
+                row.append(f"{_fmt(e[f'{name}_pcc'][0])} / {_fmt(e[f'{name}_mse'][0])}" if f"{name}_pcc" in e else "–")
+            rows.append(row)
+    if len(rows) > 1:
+        tables["table1_subjects"] = rows
+    paper = _paper_methods("ssim", actions)
     head = ["action"] + [f"{METHOD_LABELS.get(m, m)} (ours)" for m in methods] + ["Training (ours)"] + \
-           [f"{METHOD_LABELS.get(m, m)} (paper)" for m in methods] + ["Training (paper)"]
+           [f"{METHOD_LABELS.get(m, m)} (paper)" for m in paper if m != "training"] + ["Training (paper)"]
     rows = [head]
     for a in actions:
         res = results["actions"][a]["table"]
         row = [a] + [(_fmt(*res[m]["ssim_vs_generated"]) if m in res else "–") for m in methods]
         row.append(_fmt(results["actions"][a]["ssim_training"]))
-        row += [f"{PAPER['ssim'].get(a, {}).get(m):.4f}" if PAPER["ssim"].get(a, {}).get(m) is not None else "–"
-                for m in methods]
-        pt = PAPER["ssim"].get(a, {}).get("training")
-        row.append(f"{pt:.4f}" if pt is not None else "–")
+        row += [_paper_cell("ssim", a, m) for m in paper if m != "training"]
+        row.append(_paper_cell("ssim", a, "training"))
         rows.append(row)
     tables["table3_ssim"] = rows
     return tables
@@ -280,14 +352,9 @@ def _markdown(rows: list[list[str]]) -> str:
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    from .._files import atomic_write
+
+    atomic_write(path, lambda f: f.write(data))
 
 
 # ------------------------------------------------------------------------------------------- driver
@@ -331,6 +398,8 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
             log(f"[{a}] skipped: {results['skipped'][a]}")
             continue
         groups = pipeline.channel_groups()
+        same = [i for i in range(len(test)) if i not in set(cross)]
+        subsets = {"cross_subject": cross, "same_subject": same} if cross else None
         log(f"[{a}] {len(train)} training windows, {len(test)} test windows ({len(cross)} cross-subject), "
             f"D={pipeline.feature_dim}")
         act = {"num_train": len(train), "num_test": len(test), "num_cross_subject": len(cross),
@@ -339,31 +408,36 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
 
         act["ssim_training"] = float(ssim_training(reference))
         q_values = sorted(set(cfg.states) | {table_q})
+        animated = next((m for m in ("hhmm-a", "hhmm-m", "hmm") if m in cfg.methods), cfg.methods[-1])
         for method in cfg.methods:
-            qs = q_values if method in cfg.sweep_methods else [table_q]
+            is_baseline = method in BASELINES
+            qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
+            table_seeds = cfg.seeds[:cfg.baseline_seeds] if is_baseline else cfg.seeds
             for q in qs:
-                # The sweep runs the first seed; the table's Q runs every seed.
-                for seed in (cfg.seeds if q == table_q else cfg.seeds[:1]):
+                # The sweep runs the first seed; the table's Q runs every seed (baselines, which have
+                # no Q, run the first baseline_seeds seeds).
+                for seed in (table_seeds if q == table_q else cfg.seeds[:1]):
                     t0 = time.perf_counter()
                     init = None
                     if method == "hhmm-a":
                         prev = [r for r in act["runs"] if r["method"] == "hhmm-m" and r["states"] == q and r["seed"] == seed]
                         init = prev[0].get("_model") if prev else None
                     model = fit_method(method, q, train, seed, adversarial_epochs=cfg.adversarial_epochs,
-                                       init_model=init)
+                                       init_model=init, baseline_options=cfg.baseline_options.get(method))
                     fit_s = time.perf_counter() - t0
-                    rec = _recon(model, test, groups)
+                    rec = _strip(_recon(model, test, groups, subsets))
+                    subs = rec.pop("subsets", {})
                     run = {"method": method, "states": q, "seed": seed, "fit_seconds": fit_s,
-                           "reconstruction": _strip(rec)}
-                    if cross:
-                        run["reconstruction_cross_subject"] = _strip(_recon(model, cross, groups))
+                           "reconstruction": rec}
+                    for name, r in subs.items():
+                        run[f"reconstruction_{name}"] = r
                     if hasattr(model, "score"):
                         run["likelihood"] = {k: v for k, v in evaluate_likelihood(model, test).items()
                                              if k != "per_sequence"}
                     if q == table_q:
                         syn, gen = evaluate_synthesis(model, cfg.num_generated, cfg.window, reference, seed=seed)
                         run["synthesis"] = syn
-                        if cfg.animate and seed == cfg.seeds[0] and method == cfg.methods[-1]:
+                        if cfg.animate and seed == cfg.seeds[0] and method == animated:
                             act["_animation"] = (method, gen[:3])
                     if method == "hhmm-m":
                         run["_model"] = model
@@ -412,10 +486,11 @@ def _summarise(act: dict, cfg: ReproduceConfig) -> None:
             if all(v is not None for v in vals):
                 entry[f"{part}_pcc"] = _mean_std([v["pcc"] for v in vals])
                 entry[f"{part}_mse"] = _mean_std([v["mse"] for v in vals])
-        cross = [r["reconstruction_cross_subject"]["mean"] for r in table if "reconstruction_cross_subject" in r]
-        if cross:
-            entry["cross_subject_pcc"] = _mean_std([c["pcc"] for c in cross])
-            entry["cross_subject_mse"] = _mean_std([c["mse"] for c in cross])
+        for name in ("cross_subject", "same_subject"):
+            sub = [r[f"reconstruction_{name}"]["mean"] for r in table if f"reconstruction_{name}" in r]
+            if sub:
+                entry[f"{name}_pcc"] = _mean_std([c["pcc"] for c in sub])
+                entry[f"{name}_mse"] = _mean_std([c["mse"] for c in sub])
         if all("likelihood" in r for r in table):
             entry["log_likelihood"] = _mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in table])
         act["table"][method] = entry
@@ -468,10 +543,13 @@ def _write_outputs(out: Path, results: dict) -> None:
     md = ["# posehmm reproduce", "",
           f"Data: `{results['data_dir']}`; {results['seconds']:.0f} s; configuration in `results.json`.",
           "Ours: mean ± std over seeds at Q = " + str(results["config"]["table_states"]) +
-          "; PCC/MSE averaged over the left-leg and right-arm conditions (first half of each test window hidden).",
+          " (the baselines CRBM, ERD and GPDM have no Q; they run the first " + str(results["config"]["baseline_seeds"]) +
+          " seed(s)); PCC/MSE averaged over the left-leg and right-arm conditions (first half of each test window hidden).",
+          "TSBN is not implemented: its columns are the paper's only.",
           "SSIM: average largest SSIM against the other generated sequences (lower = more diverse).", ""]
     titles = {"table1_pcc": "Table 1: reconstruction PCC (CMU, higher is better)",
               "table1_mse": "Table 1: reconstruction MSE (CMU, z-units, lower is better)",
+              "table1_subjects": "Table 1b: reconstruction PCC / MSE on same-subject and cross-subject test windows (mean over seeds)",
               "table3_ssim": "Table 3: average largest SSIM (CMU, lower is better)"}
     for key, rows in results["tables"].items():
         md += [f"## {titles[key]}", "", _markdown(rows), ""]
