@@ -178,29 +178,29 @@ class _BaselineInfo:
                 "iterations": int(self.info.num_iters), "converged": True, "seconds": float(self.info.seconds)}
 
 
-def _train_baseline(method: str, sequences, *, seed: int, callback=None):
+def _train_baseline(method: str, sequences, *, seed: int, progress: bool = True):
     """A comparison method of :mod:`posehmm.baselines` with its defaults (``--states`` does not apply)."""
     from ..baselines import METHODS
 
-    model = METHODS[method](seed=seed).fit(list(sequences), progress=True)
+    model = METHODS[method](seed=seed).fit(list(sequences), progress=progress)
     model.kind = method
     model.info = _BaselineInfo(method, model.info)
     return model
 
 
-def train_crbm(sequences, *, num_states: int, seed: int, callback=None):
+def train_crbm(sequences, *, num_states: int, seed: int, callback=None, progress: bool = True):
     """CRBM baseline (Taylor, Hinton & Roweis 2006)."""
-    return _train_baseline("crbm", sequences, seed=seed)
+    return _train_baseline("crbm", sequences, seed=seed, progress=progress)
 
 
-def train_erd(sequences, *, num_states: int, seed: int, callback=None):
+def train_erd(sequences, *, num_states: int, seed: int, callback=None, progress: bool = True):
     """ERD baseline (Fragkiadaki et al. 2015)."""
-    return _train_baseline("erd", sequences, seed=seed)
+    return _train_baseline("erd", sequences, seed=seed, progress=progress)
 
 
-def train_gpdm(sequences, *, num_states: int, seed: int, callback=None):
+def train_gpdm(sequences, *, num_states: int, seed: int, callback=None, progress: bool = True):
     """GPDM baseline (Wang, Fleet & Hertzmann 2008)."""
-    return _train_baseline("gpdm", sequences, seed=seed)
+    return _train_baseline("gpdm", sequences, seed=seed, progress=progress)
 
 
 def resolve_trainer(method: str):
@@ -231,7 +231,7 @@ def _method_options(args, out: Path) -> dict:
     if args.method != "adversarial":
         if given:
             raise InvalidValueError(f"{', '.join(given)}: only for --method adversarial")
-        return {}
+        return {"progress": not args.quiet} if args.method in ("crbm", "erd", "gpdm") else {}
     return {"discriminator": args.discriminator or "hmm", "epochs": 120 if args.epochs is None else args.epochs,
             "resume": args.resume, "checkpoint_dir": str(out.with_name(out.name + ".checkpoint")),
             "progress": not args.quiet}
@@ -308,6 +308,14 @@ def run_score(args) -> int:
     from ..models.io import load
 
     model = load(args.model)
+    hierarchical = hasattr(model, "hyper")
+    if not hasattr(model, "score"):
+        raise InvalidValueError(f"{args.model}: a {model.kind} model has no likelihood to score; "
+                                "score works on hmm, hhmm-m and hhmm-a models")
+    if not hierarchical and (args.mc or args.no_adapt):
+        flag = "--mc" if args.mc else "--no-adapt"
+        raise InvalidValueError(f"{flag}: only for hierarchical models (hhmm-m, hhmm-a); {args.model} is a "
+                                f"{model.kind} model with one fixed set of parameters")
     pipeline = _pipeline_of(model, args.model)
     motions = load_motions(args.files, args.asf)
     sources, seqs = [], []
@@ -319,7 +327,7 @@ def run_score(args) -> int:
         raise InvalidValueError("preprocessing left no sequence to score")
     score = model.score(seqs, adapt=not args.no_adapt, num_samples=args.mc,
                         key=jax.random.PRNGKey(args.seed) if args.mc else None)
-    result = {"model": str(args.model), "kind": model.kind, "adapted": not args.no_adapt and not args.mc,
+    result = {"model": str(args.model), "kind": model.kind, "adapted": hierarchical and not args.no_adapt and not args.mc,
               "monte_carlo_samples": args.mc,
               "per_frame_log_likelihood": score.per_frame_log_likelihood,
               "per_sequence": [{"source": src, "frames": int(t), "log_likelihood": float(ll),

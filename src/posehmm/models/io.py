@@ -104,7 +104,9 @@ def read_model_file(path) -> tuple[str, dict, dict]:
         except ModelFileError:
             raise
         except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, AttributeError) as exc:
-            raise ModelFileError(f"{path}: corrupt or truncated model file ({type(exc).__name__}: {exc})") from None
+            why = ("it holds Python objects, which posehmm never writes and does not unpickle"
+                   if "pickle" in str(exc) else f"{type(exc).__name__}: {exc}")
+            raise ModelFileError(f"{path}: corrupt or truncated model file ({why})") from None
     for name, a in arrays.items():
         if not isinstance(a, np.ndarray):
             raise ModelFileError(f"{path}: corrupt model file (member {name!r} is not an array)")
