@@ -34,3 +34,12 @@ def test_model_file_with_python_objects_is_refused_without_pickle_jargon(tmp_pat
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert "corrupt or truncated model file" in err and "Python objects" in err and "allow_pickle" not in err
+
+
+def test_fit_warns_when_files_are_shorter_than_the_window(tmp_path, capsys, data_root):
+    amc = data_root / "cmu_mocap" / "asf_amc" / "35_17.amc"  # 167 frames at 120 fps: 42 at 30 fps
+    rc = main(["fit", "--method", "hmm", "--states", "2", "--window", "60", "--quiet",
+               "--out", str(tmp_path / "m.npz"), str(amc)])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert "warning: 1 of 1 file(s) have fewer than --window 60 frames at 30 fps" in err and "35_17.amc" in err

@@ -260,6 +260,12 @@ def run_fit(args) -> int:
     seqs = pipeline.transform_many(motions)
     if not seqs:
         raise InvalidValueError("preprocessing left no training sequence (files shorter than --window?)")
+    short = [m for m in motions if pipeline.prepare(m)[0].num_frames < (args.window or 0)]
+    if short:
+        names = ", ".join(Path(str(m.source)).name for m in short[:3]) + (" ..." if len(short) > 3 else "")
+        print(f"warning: {len(short)} of {len(motions)} file(s) have fewer than --window {args.window} frames at "
+              f"{pipeline.frame_rate:g} fps and were linearly resampled (time-stretched) to {args.window}: {names}",
+              file=sys.stderr)
     total = sum(s.shape[0] for s in seqs)
     if args.states > total:
         raise InvalidValueError(f"--states {args.states} exceeds the number of training frames ({total})")
