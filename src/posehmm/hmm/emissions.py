@@ -17,22 +17,21 @@ def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None) ->
     x = jnp.asarray(x, dtype)
     means = params.means
     log_sigma = params.log_sigma
-    # Centre data and means on the mean of the means: removes large common offsets (mm-scale
-    # mocap) before the expansion (x - mu)^2 = x^2 - 2 x mu + mu^2, which would cancel in float32.
-    centre = jnp.mean(means, axis=0)
-    xc = x - centre
-    mc = means - centre
     prec = jnp.exp(-2.0 * log_sigma)                                   # (Q, D)
-    const = mc * mc * prec + 2.0 * log_sigma + _LOG_2PI                # (Q, D)
+    if jnp.finfo(dtype).eps > 1e-10:
+        # Centre data and means on the mean of the means: removes large common offsets (mm-scale
+        # mocap) before the expansion (x - mu)^2 = x^2 - 2 x mu + mu^2, which would cancel in float32.
+        # In float64 the expansion keeps ~1e-10 absolute accuracy even at offsets of 1e3, so the
+        # (T, D) centred copy, whose fresh memory costs as much as the matrix product, is skipped.
+        centre = jnp.mean(means, axis=0)
+        x = x - centre
+        means = means - centre
+    const = means * means * prec + 2.0 * log_sigma + _LOG_2PI          # (Q, D)
     if observed is None:
-        feats = jnp.concatenate([xc * xc, xc], axis=-1)                # (T, 2D)
-        weights = jnp.concatenate([prec, -2.0 * mc * prec], axis=-1)   # (Q, 2D)
-        return -0.5 * (feats @ weights.T + jnp.sum(const, axis=-1))
+        return -0.5 * ((x * x) @ prec.T + x @ (-2.0 * means * prec).T + jnp.sum(const, axis=-1))
     o = jnp.asarray(observed, dtype)
-    xo = xc * o
-    feats = jnp.concatenate([xo * xc, xo, o], axis=-1)                 # (T, 3D)
-    weights = jnp.concatenate([prec, -2.0 * mc * prec, const], axis=-1)
-    return -0.5 * (feats @ weights.T)
+    xo = x * o
+    return -0.5 * ((xo * x) @ prec.T + xo @ (-2.0 * means * prec).T + o @ const.T)
 
 
 _emission_ll_jit = jax.jit(_emission_ll)
