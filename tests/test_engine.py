@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import itertools
 
 import jax
@@ -15,12 +16,33 @@ from posehmm import hmm
 from posehmm.errors import InvalidValueError, PosehmmError, ProbabilityError, ShapeError
 
 
+# Compilation dominates this file's run time (each engine function compiles once per (Q, D, T)), so
+# the tests share shapes where they can: Q = 3, D = 2 with T in {1, 6, 17} (brute force, padded batch,
+# no-recompilation, missing channels), Q = 1, D = 3, T = 6 (brute force, single state), Q = 2, D = 1,
+# T = 5 (brute force, impossible frame), and test data are drawn in NumPy (the engine's sampler is
+# tested on its own below and costs a compile per shape).
+
+
 def _params(seed, q, d, dtype=jnp.float64, **kw):
     return hmm.random_params(jax.random.PRNGKey(seed), q, d, dtype=dtype, **kw)
 
 
+def _np_sample(seed, params, t):
+    """Ancestral sampling in NumPy: ``(states (T,), x (T, D))`` (an independent sampler, no compile)."""
+    p = jax.tree_util.tree_map(np.asarray, params)
+    rng = np.random.default_rng(seed + 1000)
+    q, d = p.means.shape
+    u = rng.random(t).tolist()
+    rows = np.cumsum(p.transition_matrix, axis=1).tolist()
+    z = [min(bisect.bisect_right(np.cumsum(p.initial_probs).tolist(), u[0]), q - 1)]
+    for s in range(1, t):
+        z.append(min(bisect.bisect_right(rows[z[-1]], u[s]), q - 1))
+    z = np.asarray(z)
+    return z, p.means[z] + np.exp(p.log_sigma[z]) * rng.standard_normal((t, d))
+
+
 def _data(seed, params, t):
-    return hmm.sample(jax.random.PRNGKey(seed + 1000), params, t)[1]
+    return _np_sample(seed, params, t)[1]
 
 
 def _enumerate(params, x):
@@ -40,7 +62,7 @@ def _enumerate(params, x):
     return paths, lp
 
 
-@pytest.mark.parametrize("q,t,d,seed", [(2, 1, 1, 0), (2, 5, 2, 1), (3, 6, 2, 2), (3, 4, 3, 3), (1, 6, 2, 4)])
+@pytest.mark.parametrize("q,t,d,seed", [(3, 1, 2, 0), (2, 5, 1, 1), (3, 6, 2, 2), (3, 4, 3, 3), (1, 6, 3, 4)])
 def test_brute_force_oracle(q, t, d, seed):
     params = _params(seed, q, d)
     x = _data(seed, params, t)
@@ -60,9 +82,9 @@ def test_brute_force_oracle(q, t, d, seed):
     np.testing.assert_allclose(np.asarray(post.smoothed_probs), gamma, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.asarray(post.transition_counts), xi, rtol=1e-9, atol=1e-12)
     filt = hmm.forward_filter(params, x)
-    np.testing.assert_allclose(float(filt.log_normalizers.sum()), total, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(filt.log_normalizers).sum(), total, rtol=1e-12)
     # Filtered at the last frame equals smoothed at the last frame.
-    np.testing.assert_allclose(np.asarray(filt.filtered_probs[-1]), gamma[-1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(filt.filtered_probs)[-1], gamma[-1], rtol=1e-9, atol=1e-12)
 
     path, logp = hmm.viterbi(params, x)
     best = int(np.argmax(lp))
@@ -101,13 +123,15 @@ def test_hmmlearn_oracle(q, d, t, seed):
 
 def test_padded_batch_equals_per_sequence():
     params = _params(5, 3, 2)
-    seqs = [np.asarray(_data(s, params, t)) for s, t in [(1, 17), (2, 5), (3, 11), (4, 1)]]
+    # Full length, a middle length and a single frame (lengths whose single-sequence programs other
+    # tests compile too), one repeated with other data.
+    seqs = [np.asarray(_data(s, params, t)) for s, t in [(1, 17), (2, 6), (3, 17), (4, 1)]]
     x, mask = hmm.pad_batch(seqs)
-    assert x.shape == (4, 17, 2) and mask.sum() == 17 + 5 + 11 + 1
+    assert x.shape == (4, 17, 2) and mask.sum() == 17 + 6 + 17 + 1
     assert np.all(x[~mask] == 0.0)
-    lls = jax.vmap(hmm.log_likelihood, in_axes=(None, 0, 0))(params, x, mask)
-    posts = jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(params, x, mask)
-    paths, lps = jax.vmap(hmm.viterbi, in_axes=(None, 0, 0))(params, x, mask)
+    lls = np.asarray(jax.vmap(hmm.log_likelihood, in_axes=(None, 0, 0))(params, x, mask))
+    posts = jax.tree_util.tree_map(np.asarray, jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(params, x, mask))
+    paths, lps = (np.asarray(a) for a in jax.vmap(hmm.viterbi, in_axes=(None, 0, 0))(params, x, mask))
     for n, s in enumerate(seqs):
         t = s.shape[0]
         np.testing.assert_allclose(float(lls[n]), float(hmm.log_likelihood(params, s)), rtol=1e-12)
@@ -123,21 +147,22 @@ def test_padded_batch_equals_per_sequence():
 
 def test_single_state_closed_form():
     params = _params(6, 1, 3)
-    x = np.asarray(_data(6, params, 9))
+    x = np.asarray(_data(6, params, 6))
     p = jax.tree_util.tree_map(np.asarray, params)
     ref = stats.norm.logpdf(x, p.means[0], np.exp(p.log_sigma[0])).sum()
     np.testing.assert_allclose(float(hmm.log_likelihood(params, x)), ref, rtol=1e-12)
     post = hmm.posteriors(params, x)
     np.testing.assert_allclose(np.asarray(post.smoothed_probs), 1.0)
-    np.testing.assert_allclose(float(post.transition_counts[0, 0]), 8.0)
+    np.testing.assert_allclose(np.asarray(post.transition_counts)[0, 0], 5.0)
 
 
 def test_missing_channels_equal_deleted_channels():
     params = _params(7, 3, 4)
-    x = np.asarray(_data(7, params, 30))
+    x = np.asarray(_data(7, params, 17))
     keep = np.array([True, False, True, False])
     observed = np.broadcast_to(keep, x.shape)
-    reduced = params._replace(means=params.means[:, keep], log_sigma=params.log_sigma[:, keep])
+    reduced = params._replace(means=jnp.asarray(np.asarray(params.means)[:, keep]),
+                              log_sigma=jnp.asarray(np.asarray(params.log_sigma)[:, keep]))
     np.testing.assert_allclose(float(hmm.log_likelihood(params, x, observed=observed)),
                                float(hmm.log_likelihood(reduced, x[:, keep])), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(hmm.posteriors(params, x, observed=observed).smoothed_probs),
@@ -150,7 +175,7 @@ def test_missing_channels_equal_deleted_channels():
     # ...and leaves the filter to predict through it: equals the likelihood with that frame removed from the
     # emissions only (two-step transition).
     filt = hmm.forward_filter(params, x, observed=obs)
-    assert float(filt.log_normalizers[10]) == pytest.approx(0.0, abs=1e-12)
+    assert np.asarray(filt.log_normalizers)[10] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_long_sequence_finite_and_chunked():
@@ -168,11 +193,11 @@ def test_long_sequence_finite_and_chunked():
     post = hmm.posteriors(params, x)
     assert np.all(np.isfinite(np.asarray(post.smoothed_probs)))
     np.testing.assert_allclose(np.asarray(post.smoothed_probs).sum(1), 1.0, rtol=1e-9)
-    np.testing.assert_allclose(float(post.transition_counts.sum()), 99_999.0, rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(post.transition_counts).sum(), 99_999.0, rtol=1e-9)
 
 
 def test_float32_with_large_offset():
-    params = _params(9, 5, 62, spread=3.0)
+    params = hmm.HMMParams(*(np.asarray(v) for v in _params(9, 5, 62, spread=3.0)))
     x = np.asarray(_data(9, params, 256))
     off = 1000.0
     p64 = params._replace(means=params.means + off)
@@ -208,9 +233,9 @@ def test_sampler_path_frequencies():
 
 
 def test_sampling_is_deterministic_under_key():
-    params = _params(11, 3, 2)
-    a = hmm.sample(jax.random.PRNGKey(7), params, 50)
-    b = hmm.sample(jax.random.PRNGKey(7), params, 50)
+    params = _params(11, 2, 1)          # the shapes of test_sampler_path_frequencies: no new compile
+    a = hmm.sample(jax.random.PRNGKey(7), params, 20_000)
+    b = hmm.sample(jax.random.PRNGKey(7), params, 20_000)
     np.testing.assert_array_equal(np.asarray(a[1]), np.asarray(b[1]))
 
 
@@ -231,13 +256,13 @@ def test_bad_input_errors():
     with pytest.raises(InvalidValueError, match=r"non-finite"):
         hmm.viterbi(params, bad)
     with pytest.raises(ProbabilityError, match=r"transition_matrix rows must sum to 1"):
-        hmm.log_likelihood(params._replace(transition_matrix=params.transition_matrix * 2), x)
+        hmm.log_likelihood(params._replace(transition_matrix=np.asarray(params.transition_matrix) * 2), x)
     with pytest.raises(ProbabilityError, match=r"initial_probs must be non-negative"):
-        hmm.log_likelihood(params._replace(initial_probs=jnp.array([1.5, -0.5, 0.0])), x)
+        hmm.log_likelihood(params._replace(initial_probs=np.array([1.5, -0.5, 0.0])), x)
     with pytest.raises(ProbabilityError, match=r"initial_probs must be finite"):
-        hmm.log_likelihood(params._replace(initial_probs=jnp.array([np.nan, 0.5, 0.5])), x)
+        hmm.log_likelihood(params._replace(initial_probs=np.array([np.nan, 0.5, 0.5])), x)
     with pytest.raises(ShapeError, match=r"transition_matrix must have shape \(3, 3\), got \(2, 2\)"):
-        hmm.log_likelihood(params._replace(transition_matrix=jnp.eye(2)), x)
+        hmm.log_likelihood(params._replace(transition_matrix=np.eye(2)), x)
     with pytest.raises(InvalidValueError, match=r"right-padded"):
         hmm.log_likelihood(params, x, mask=np.array([1, 1, 0, 1, 1, 1, 1, 1, 1, 1], bool))
     with pytest.raises(ShapeError, match=r"mask must have shape \(10,\)"):
@@ -258,12 +283,12 @@ def test_no_recompilation_on_second_call():
     from posehmm.hmm import inference
 
     params = _params(13, 3, 2)
-    x1 = np.asarray(_data(13, params, 21))
-    x2 = np.asarray(_data(14, params, 21))
+    x1 = np.asarray(_data(13, params, 17))
+    x2 = np.asarray(_data(14, params, 17))
     hmm.posteriors(params, x1)
     before = inference._posteriors_jit._cache_size()
     hmm.posteriors(params, x2)
-    hmm.posteriors(params._replace(means=params.means + 1.0), x2)
+    hmm.posteriors(params._replace(means=jnp.asarray(np.asarray(params.means) + 1.0)), x2)
     assert inference._posteriors_jit._cache_size() == before
 
 
@@ -272,9 +297,10 @@ def test_em_increases_likelihood_and_recovers_parameters():
     from posehmm.learn.init import kmeans_init
 
     truth = _params(15, 3, 2, spread=4.0)
-    keys = jax.random.split(jax.random.PRNGKey(3), 20)
-    _, xs = jax.vmap(lambda k: hmm.sample(k, truth, 100))(keys)
-    init, _ = kmeans_init(list(np.asarray(xs)), 3, seed=0)
+    # 40 sequences of 208 frames: the batch shape of the Baum-Welch fits in test_hhmm.py (T = 200 padded
+    # to 208), so the compiled EM step is shared.
+    xs = np.stack([_data(100 + n, truth, 208) for n in range(40)])
+    init, _ = kmeans_init(list(xs), 3, seed=0)
     fitted, info = fit_em(init, xs, np.ones(xs.shape[:2], bool), num_iters=60, tol=1e-9)
     assert np.all(np.diff(info.log_likelihoods) >= -1e-8 * np.abs(info.log_likelihoods[:-1]))
     order = np.argsort(np.asarray(fitted.means)[:, 0])
