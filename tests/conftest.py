@@ -29,3 +29,27 @@ def data_root() -> Path:
     if not (_DATA / "cmu_mocap").is_dir():
         pytest.skip(f"real mocap data not found at {_DATA}")
     return _DATA
+
+
+WALK_TRIALS = [f"35_{i:02d}" for i in range(1, 11)]
+
+
+@pytest.fixture(scope="session")
+def walking_fit(data_root, tmp_path_factory):
+    """``posehmm fit`` (HHMM-M, Q = 5, whole sequences) of CMU walking 35_01-35_10, run once in-process.
+
+    test_cli_fit.py checks this run and scores / samples its model; test_experiments.py evaluates
+    it from the command line (one fit, one set of compiled programs, for both).
+    Returns ``(rc, stdout, stderr, model_path, files)``.
+    """
+    import contextlib
+    import io
+
+    from posehmm.cli.main import main
+
+    files = [data_root / "cmu_mocap" / "asf_amc" / f"{t}.amc" for t in WALK_TRIALS]
+    model = tmp_path_factory.mktemp("walking") / "walk.npz"
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(["fit", *(str(f) for f in files), "--states", "5", "--out", str(model), "--seed", "1", "--json"])
+    return rc, out.getvalue(), err.getvalue(), model, files

@@ -1,6 +1,7 @@
 """``posehmm fit`` / ``score`` / ``sample``: round trips on the demo data and on real CMU walking.
 
-The commands run in-process (``main([...])``) so compiled code is shared with the other tests.
+The commands run in-process (``main([...])``) so compiled code is shared with the other tests; the fit
+on real walking is the session fixture ``walking_fit`` (conftest.py), also evaluated by test_experiments.py.
 """
 
 import json
@@ -25,10 +26,9 @@ def walking_files(data_root):
     return [d / f"{t}.amc" for t in WALK]
 
 
-def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root):
-    files = walking_files(data_root)
-    model = tmp_path / "walk.npz"
-    rc, out, err = run(capsys, "fit", *files, "--states", 5, "--out", model, "--seed", 1, "--json")
+def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root, walking_fit):
+    rc, out, err, model, files = walking_fit         # fit 35_01-35_10 --states 5 --seed 1 --json
+    assert files == walking_files(data_root)
     assert rc == 0, err
     summary = json.loads(out)
     assert summary["method"] == "ml" and summary["states"] == 5 and summary["num_sequences"] == 10

@@ -1,10 +1,15 @@
-"""Experiment protocols and ``posehmm reproduce`` / ``posehmm evaluate``."""
+"""Experiment protocols and ``posehmm reproduce`` / ``posehmm evaluate``.
+
+The protocol tests share one model shape (Q = 4, D = 6) and one data shape (12 sequences of 60
+frames), so the sampler and MAP-EM compile once for them all; the commands run in-process
+(``main([...])``), sharing compiled code with the rest of the suite (test_cli_basics.py checks exit
+codes and messages of a real ``posehmm`` process).
+"""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -44,15 +49,15 @@ def test_reconstruction_protocol_on_data_from_the_model():
 
 def test_likelihood_and_synthesis_protocols():
     model = _true_model()
-    seqs = [np.asarray(s) for s in model.sample(jax.random.PRNGKey(2), 6, 40).x]
+    seqs = [np.asarray(s) for s in model.sample(jax.random.PRNGKey(2), 12, 60).x]
     lk = evaluate_likelihood(model, seqs)
     score = model.score(seqs)
-    np.testing.assert_allclose(lk["per_frame_log_likelihood"], np.mean(np.asarray(score.log_likelihood) / 40.0))
-    syn, gen = evaluate_synthesis(model, 8, 40, seqs, seed=3)
-    assert len(gen) == 8 and gen[0].shape == (40, 6)
+    np.testing.assert_allclose(lk["per_frame_log_likelihood"], np.mean(np.asarray(score.log_likelihood) / 60.0))
+    syn, gen = evaluate_synthesis(model, 8, 60, seqs, seed=3)
+    assert len(gen) == 8 and gen[0].shape == (60, 6)
     for key in ("ssim_vs_generated", "ssim_vs_reference", "ssim_training", "mmd"):
         assert key in syn
-    syn2, gen2 = evaluate_synthesis(model, 8, 40, seqs, seed=3)
+    syn2, gen2 = evaluate_synthesis(model, 8, 60, seqs, seed=3)
     np.testing.assert_array_equal(gen[0], gen2[0])
 
 
@@ -62,11 +67,24 @@ def test_json_safe_is_strict_json():
     assert json.loads(text) == {"a": None, "b": [1.5, None], "c": [0, 1, 2], "d": True}
 
 
-def _cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "posehmm.cli.main", *args], capture_output=True, text=True,
-                          timeout=timeout)
+def _cli(capsys, *args):
+    """``posehmm ARGS`` in-process: its exit code (argparse's ``SystemExit`` included), stdout and stderr."""
+    from posehmm.cli.main import main
+
+    capsys.readouterr()
+    try:
+        rc = main([str(a) for a in args])
+    except SystemExit as exc:
+        rc = exc.code
+    out = capsys.readouterr()
+    return SimpleNamespace(returncode=rc, stdout=out.out, stderr=out.err)
 
 
+# Slow: ~7 s, nearly all compiling the HMM programs at the real running shapes, which no other test
+# uses. The same reproduce() pipeline (tables.md beside results.json, the paper's columns) runs in the
+# default suite in test_reproduce_extra.py (CRBM rows), and CI's `posehmm reproduce --quick` runs the
+# HMM, HHMM-M and HHMM-A rows end to end on the real data.
+@pytest.mark.slow
 def test_reproduce_tiny_run_tables_match_json(data_root, tmp_path):
     from posehmm.experiments.reproduce import ReproduceConfig, reproduce
 
@@ -87,25 +105,18 @@ def test_reproduce_tiny_run_tables_match_json(data_root, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def fitted_model_file(tmp_path_factory, data_root):
-    """A small HMM fitted on two CMU walking trials, saved with its preprocessing pipeline."""
-    from posehmm.data.preprocess import Pipeline
-    from posehmm.datasets import load_cmu
-    from posehmm.models.gaussian_hmm import GaussianHMM
-
-    motions = load_cmu("walking", root=data_root, trials=[1, 2], subjects=[35])
-    pipe = Pipeline.fit(motions, window=60, stride=30)
-    model = GaussianHMM(num_states=3, seed=0, n_init=2, max_iter=10).fit(pipe.transform_many(motions))
-    model.preprocessing = pipe.to_dict()
-    path = tmp_path_factory.mktemp("model") / "walk.npz"
-    model.save(path)
+def fitted_model_file(walking_fit):
+    """An HHMM-M fitted by ``posehmm fit`` on CMU walking 35_01-35_10 with its preprocessing pipeline
+    (the session fixture of conftest.py, whose fit and compiled programs test_cli_fit.py shares)."""
+    rc, _, err, path, _ = walking_fit
+    assert rc == 0, err
     return path
 
 
-def test_evaluate_cli_on_real_files(fitted_model_file, data_root, tmp_path):
+def test_evaluate_cli_on_real_files(fitted_model_file, data_root, tmp_path, capsys):
     amc = data_root / "cmu_mocap" / "asf_amc"
     out = tmp_path / "rec.json"
-    r = _cli("evaluate", "reconstruction", "--model", str(fitted_model_file), str(amc / "35_09.amc"),
+    r = _cli(capsys, "evaluate", "reconstruction", "--model", str(fitted_model_file), str(amc / "35_09.amc"),
              "--hide", "left_leg", "--json", str(out))
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())
@@ -114,12 +125,13 @@ def test_evaluate_cli_on_real_files(fitted_model_file, data_root, tmp_path):
     assert np.isfinite(res["pcc"]) and res["mse"] > 0
     assert all(c.startswith(("lfemur", "ltibia", "lfoot", "ltoes", "lhipjoint")) for c in res["hidden_channels"])
     out2 = tmp_path / "ll.json"
-    r = _cli("evaluate", "likelihood", "--model", str(fitted_model_file), str(amc / "35_09.amc"), "--json", str(out2))
+    r = _cli(capsys, "evaluate", "likelihood", "--model", str(fitted_model_file), str(amc / "35_09.amc"), "--json",
+             str(out2))
     assert r.returncode == 0, r.stderr
     assert np.isfinite(json.loads(out2.read_text())["per_frame_log_likelihood"])
 
 
-def test_evaluate_cli_bad_input(fitted_model_file, data_root, tmp_path):
+def test_evaluate_cli_bad_input(fitted_model_file, data_root, tmp_path, capsys):
     amc = data_root / "cmu_mocap" / "asf_amc"
     out = str(tmp_path / "x.json")
     # A model trained on another skeleton / preprocessing: exp-map channels are not the model's.
@@ -132,7 +144,7 @@ def test_evaluate_cli_bad_input(fitted_model_file, data_root, tmp_path):
         ("evaluate", "likelihood", "--model", str(tmp_path / "missing.npz"), str(amc / "35_09.amc"), "--json", out),
     ]
     for args in cases:
-        r = _cli(*args)
+        r = _cli(capsys, *args)
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("error: "), r.stderr
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -145,10 +157,17 @@ def test_baseline_model_files_load_through_models_io(tmp_path):
     from posehmm.baselines import CRBM
     from posehmm.models.io import load
 
+    # The data and CRBM settings of test_baselines.py (periodic_motion(4, seed=0), SMALL["crbm"]): the
+    # CRBM's training and reconstruction programs compile once for both files.
     rng = np.random.default_rng(0)
-    t = np.arange(80)[:, None]
-    seqs = [np.sin(0.3 * t + np.arange(4) * 0.7 + rng.normal()) + 0.05 * rng.standard_normal((80, 4)) for _ in range(3)]
-    model = CRBM(seed=0).fit(seqs, progress=False)
+    seqs = []
+    for _ in range(4):
+        phase, period = rng.uniform(0, 2 * np.pi), rng.uniform(18, 22)
+        t = np.arange(60)[:, None]
+        x = np.sqrt(2) * np.sin(2 * np.pi * t / period + phase + 2 * np.pi * np.arange(6) / 6)
+        seqs.append(x + 0.05 * rng.standard_normal(x.shape))
+    model = CRBM(num_hidden=16, order=3, learning_rate=1e-2, num_epochs=100, batch_size=32, seed=0).fit(
+        seqs, progress=False)
     model.save(tmp_path / "crbm.npz")
     loaded = load(tmp_path / "crbm.npz")
     assert type(loaded) is CRBM
@@ -158,10 +177,10 @@ def test_baseline_model_files_load_through_models_io(tmp_path):
     assert a["pcc"] > 0.8
 
 
-def test_fit_cli_baseline_method_round_trip(tmp_path):
+def test_fit_cli_baseline_method_round_trip(tmp_path, capsys):
     """``posehmm fit --method crbm`` writes a model file that ``posehmm evaluate`` reads."""
     model = tmp_path / "crbm.npz"
-    r = _cli("fit", "demo", "--method", "crbm", "--out", str(model), "--json", "--quiet")
+    r = _cli(capsys, "fit", "demo", "--method", "crbm", "--out", str(model), "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["kind"] == "crbm" and summary["iterations"] > 0 and np.isfinite(summary["objective"])
@@ -171,7 +190,7 @@ def test_fit_cli_baseline_method_round_trip(tmp_path):
     assert type(loaded).__name__ == "CRBM" and loaded.preprocessing is not None
 
 
-def test_outputs_are_not_private_and_json_dir_is_rejected(fitted_model_file, data_root, tmp_path):
+def test_outputs_are_not_private_and_json_dir_is_rejected(fitted_model_file, data_root, tmp_path, capsys):
     """Atomic writers give files the umask's default mode (not mkstemp's 0600); ``--json DIR`` is
     refused without leaving a temporary file."""
     import os
@@ -181,15 +200,15 @@ def test_outputs_are_not_private_and_json_dir_is_rejected(fitted_model_file, dat
     assert (os.stat(fitted_model_file).st_mode & 0o777) == default_file_mode()
     d = tmp_path / "jd"
     d.mkdir()
-    r = _cli("evaluate", "likelihood", "--model", str(fitted_model_file),
+    r = _cli(capsys, "evaluate", "likelihood", "--model", str(fitted_model_file),
              str(data_root / "cmu_mocap" / "asf_amc" / "35_09.amc"), "--json", str(d))
     assert r.returncode == 2 and "is a directory" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["jd"]
 
 
-def test_reproduce_rejects_bad_settings_before_reading_data(tmp_path):
+def test_reproduce_rejects_bad_settings_before_reading_data(tmp_path, capsys):
     out = tmp_path / "never"
     for args in (["--methods", "hmm", "nosuch"], ["--states", "0"], ["--epochs", "0"], ["--table-states", "0"]):
-        r = _cli("reproduce", "--data-dir", str(tmp_path), "--out", str(out), *args)
+        r = _cli(capsys, "reproduce", "--data-dir", str(tmp_path), "--out", str(out), *args)
         assert r.returncode == 2 and r.stderr.startswith("error: "), (args, r.stderr)
     assert not out.exists()
