@@ -149,15 +149,18 @@ def _mc_gradients(key, gen):
     (one draw of ``N_MANY`` sequences; one compiled gradient function, called per batch)."""
     batch = G.sample_batch(key, gen, N_MANY, T_TINY)
     losses, gx = _losses(batch.x)
+    # Sliced and stacked in NumPy: JAX would compile a slice per leaf shape and a 512-operand stack.
+    batch, losses, gx = jax.tree_util.tree_map(np.asarray, (batch, losses, gx))
     mask = jnp.ones((B_MC, T_TINY), bool)
+    valid = jnp.ones((B_MC,), bool)
     out = {e: [] for e in adv.ESTIMATORS}
     for r in range(R_MC):
         sl = slice(r * B_MC, (r + 1) * B_MC)
         res = _all_gradients(gen, jax.tree_util.tree_map(lambda a: a[sl], batch), mask, losses[sl], gx[sl],
-                             valid=jnp.ones((B_MC,), bool))
+                             valid=valid)
         for e in adv.ESTIMATORS:
-            out[e].append(res[e][0])
-    return {e: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *out[e]) for e in adv.ESTIMATORS}
+            out[e].append(jax.device_get(res[e][0]))
+    return {e: jax.tree_util.tree_map(lambda *a: np.stack(a), *out[e]) for e in adv.ESTIMATORS}
 
 
 @pytest.fixture(scope="module")

@@ -50,20 +50,26 @@ _logits = jax.jit(jax.vmap(Dm.hmm_pair_logit, in_axes=(None, 0, 0)))
 _per_sample = jax.jit(jax.vmap(Dm.hmm_pair_logit_and_grad, in_axes=(None, 0, 0)))
 
 
+# The coordinate maps, jitted: one compile each instead of one per eager operation.
+_to_hmm = jax.jit(Dm.logits_to_hmm)
+_to_logits = jax.jit(Dm.hmm_to_logits)
+
+
 def test_logit_is_scaled_log_likelihood_ratio(batch):
     pair, xr, mr, _, _ = batch
-    pos, neg = Dm.logits_to_hmm(pair.positive), Dm.logits_to_hmm(pair.negative)
-    got = _logits(pair, xr, mr)
+    pos, neg = _to_hmm(pair.positive), _to_hmm(pair.negative)
+    got = np.asarray(_logits(pair, xr, mr))
+    xr_np, mr_np = np.asarray(xr), np.asarray(mr)
     for n in range(N):
-        t = int(mr[n].sum())
-        want = (log_likelihood(pos, xr[n], mr[n]) - log_likelihood(neg, xr[n], mr[n])) / t
-        np.testing.assert_allclose(float(got[n]), float(want), rtol=1e-10, atol=1e-12)
+        t = int(mr_np[n].sum())
+        want = (float(log_likelihood(pos, xr_np[n], mr_np[n])) - float(log_likelihood(neg, xr_np[n], mr_np[n]))) / t
+        np.testing.assert_allclose(got[n], want, rtol=1e-10, atol=1e-12)
     # Softmax coordinates keep pi and A on the simplex for any logits.
-    p = Dm.logits_to_hmm(jax.tree_util.tree_map(lambda a: a * 7.0 - 3.0, pair.positive))
-    np.testing.assert_allclose(np.asarray(p.transition_matrix.sum(-1)), 1.0, rtol=1e-12)
+    p = _to_hmm(jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a) * 7.0 - 3.0), pair.positive))
+    np.testing.assert_allclose(np.asarray(p.transition_matrix).sum(-1), 1.0, rtol=1e-12)
     assert np.all(np.asarray(p.transition_matrix) > 0)
-    back = Dm.hmm_to_logits(pos)
-    for a, b in zip(Dm.logits_to_hmm(back), pos):
+    back = _to_logits(pos)
+    for a, b in zip(_to_hmm(back), pos):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12)
 
 

@@ -1,6 +1,7 @@
 """Dirichlet and Gaussian priors: densities vs SciPy, closed-form updates vs direct maximisation,
 Minka's fixed point vs numerical maximisation of the Dirichlet likelihood, safeguards."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -9,34 +10,42 @@ from scipy import optimize, special, stats
 from posehmm.errors import InvalidValueError, ShapeError
 from posehmm.priors import dirichlet, gaussian
 
+# The JAX densities and updates, jitted: one compile per function and shape instead of one per eager
+# operation (they run inside jit in the library too).
+_dir_log_density = jax.jit(dirichlet.log_density)
+_dir_posterior_mean = jax.jit(dirichlet.posterior_mean)
+_dir_posterior_mode = jax.jit(dirichlet.posterior_mode)
+_gauss_log_density = jax.jit(gaussian.log_density)
+_gauss_conjugate_update = jax.jit(gaussian.conjugate_update)
+
 
 def test_dirichlet_log_density_matches_scipy():
     rng = np.random.default_rng(0)
     eta = np.array([0.5, 2.0, 7.0])
     p = rng.dirichlet(eta, size=5)
-    got = np.asarray(dirichlet.log_density(jnp.asarray(p), jnp.asarray(eta)))
+    got = np.asarray(_dir_log_density(jnp.asarray(p), jnp.asarray(eta)))
     want = [stats.dirichlet.logpdf(pi, eta) for pi in p]
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
     # batched concentrations broadcast row-wise (one Dirichlet per state)
     eta2 = np.array([[1.0, 2.0, 3.0], [4.0, 0.7, 1.0]])
     p2 = rng.dirichlet([1, 1, 1], size=2)
-    got2 = np.asarray(dirichlet.log_density(jnp.asarray(p2), jnp.asarray(eta2)))
+    got2 = np.asarray(_dir_log_density(jnp.asarray(p2), jnp.asarray(eta2)))
     np.testing.assert_allclose(got2, [stats.dirichlet.logpdf(p2[i], eta2[i]) for i in range(2)], rtol=1e-10)
 
 
 def test_dirichlet_log_density_boundary():
     # eta = 1 on a zero entry is a uniform factor (finite); eta > 1 there has density 0.
-    v = dirichlet.log_density(jnp.array([0.0, 0.4, 0.6]), jnp.array([1.0, 2.0, 3.0]))
+    v = _dir_log_density(jnp.array([0.0, 0.4, 0.6]), jnp.array([1.0, 2.0, 3.0]))
     np.testing.assert_allclose(float(v), stats.dirichlet.logpdf([1e-300, 0.4, 0.6 - 1e-300], [1.0, 2.0, 3.0]),
                                rtol=1e-10)
-    assert float(dirichlet.log_density(jnp.array([0.0, 0.4, 0.6]), jnp.array([2.0, 2.0, 3.0]))) == -np.inf
+    assert float(_dir_log_density(jnp.array([0.0, 0.4, 0.6]), jnp.array([2.0, 2.0, 3.0]))) == -np.inf
 
 
 def test_posterior_mean_and_mode_are_the_maximisers():
     counts = np.array([3.0, 0.0, 7.5])
     eta = np.array([2.0, 1.5, 3.0])
-    mean = np.asarray(dirichlet.posterior_mean(jnp.asarray(counts), jnp.asarray(eta)))
-    mode = np.asarray(dirichlet.posterior_mode(jnp.asarray(counts), jnp.asarray(eta)))
+    mean = np.asarray(_dir_posterior_mean(jnp.asarray(counts), jnp.asarray(eta)))
+    mode = np.asarray(_dir_posterior_mode(jnp.asarray(counts), jnp.asarray(eta)))
     np.testing.assert_allclose(mean, (counts + eta) / (counts + eta).sum(), rtol=1e-12)
 
     def argmax(weights):  # maximise sum_j w_j log p_j on the simplex numerically (softmax parameters)
@@ -50,7 +59,7 @@ def test_posterior_mean_and_mode_are_the_maximisers():
 
 
 def test_posterior_mode_clips_below_one():
-    mode = np.asarray(dirichlet.posterior_mode(jnp.array([0.0, 4.0, 1.0]), jnp.array([0.5, 1.0, 1.0])))
+    mode = np.asarray(_dir_posterior_mode(jnp.array([0.0, 4.0, 1.0]), jnp.array([0.5, 1.0, 1.0])))
     np.testing.assert_allclose(mode, [0.0, 0.8, 0.2], rtol=1e-12)
 
 
@@ -116,7 +125,7 @@ def test_gaussian_log_density_matches_scipy():
     rng = np.random.default_rng(4)
     mu0, log_s = rng.normal(size=(3, 2)), rng.normal(size=(3, 2)) * 0.3
     means = rng.normal(size=(5, 3, 2))
-    got = np.asarray(gaussian.log_density(jnp.asarray(means), jnp.asarray(mu0), jnp.asarray(log_s)))
+    got = np.asarray(_gauss_log_density(jnp.asarray(means), jnp.asarray(mu0), jnp.asarray(log_s)))
     want = stats.norm.logpdf(means, mu0, np.exp(log_s)).sum(axis=(1, 2))
     np.testing.assert_allclose(got, want, rtol=1e-10)
 
@@ -131,8 +140,8 @@ def test_conjugate_update_is_the_posterior_maximiser():
     centre = x.mean(axis=0)
     occ = gamma.T @ o
     sx = gamma.T @ ((x - centre) * o)
-    got = np.asarray(gaussian.conjugate_update(occ, sx, mu0, log_s0, log_sig, centre))
-    got0 = np.asarray(gaussian.conjugate_update(gamma.T @ o, gamma.T @ (x * o), mu0, log_s0, log_sig))
+    got = np.asarray(_gauss_conjugate_update(occ, sx, mu0, log_s0, log_sig, centre))
+    got0 = np.asarray(_gauss_conjugate_update(gamma.T @ o, gamma.T @ (x * o), mu0, log_s0, log_sig))
     np.testing.assert_allclose(got, got0, rtol=1e-12)
 
     def neg_post(flat):  # -(E[log p(X | Z, mu)] + log N(mu; mu0, s0^2)) with the responsibilities fixed
