@@ -1,9 +1,11 @@
 """Experiment protocols and ``posehmm reproduce`` / ``posehmm evaluate``.
 
-The protocol tests share one model shape (Q = 4, D = 6) and one data shape (12 sequences of 60
-frames), so the sampler and MAP-EM compile once for them all; the commands run in-process
-(``main([...])``), sharing compiled code with the rest of the suite (test_cli_basics.py checks exit
-codes and messages of a real ``posehmm`` process).
+Compilation dominates these tests, so the protocol tests use a synthetic model with the shapes of
+the real CMU walking model that conftest.py's ``walking_fit`` fits and test_cli_fit.py and the
+evaluate tests below use (Q = 5, D = 48; one sequence padded to 96 frames, a batch of 10 padded to
+128, 16 generated frames): with the real data present, their MAP-EM, imputation and sampler are
+already compiled. The commands run in-process (``main([...])``) for the same reason
+(test_cli_basics.py checks exit codes and messages of a real ``posehmm`` process).
 """
 
 from __future__ import annotations
@@ -20,8 +22,13 @@ from posehmm.experiments.protocol import evaluate_likelihood, evaluate_reconstru
 from posehmm.models.hhmm import HHMM
 from posehmm.models.hyper import HHMMHyper
 
+Q, D = 5, 48                # the walking model's states and features
+T_REC = 96                  # 35_09 at 30 fps: the evaluate tests' single-sequence MAP-EM and imputation
+N_LIK, T_LIK = 10, 120      # 35_01-35_10: the fit's batch (padded to 128 frames)
+T_GEN = 16                  # test_cli_fit.py's sample --frames 16
 
-def _true_model(q=4, d=6, seed=0):
+
+def _true_model(q=Q, d=D, seed=0):
     rng = np.random.default_rng(seed)
     means = 2.0 * rng.standard_normal((q, d))
     eta = np.full((q, q), 1.0) + 30.0 * np.eye(q)
@@ -30,34 +37,51 @@ def _true_model(q=4, d=6, seed=0):
     return HHMM.from_hyper(hyper)
 
 
+def _draw(model, seed, n, t):
+    """``n`` sequences of ``t`` frames from the HHMM, drawn in NumPy (theta_n ~ prior, states, frames)."""
+    h = jax.tree_util.tree_map(np.asarray, model.hyper)
+    rng = np.random.default_rng(seed)
+    q = h.prior_means.shape[0]
+    out = []
+    for _ in range(n):
+        a = np.stack([rng.dirichlet(row) for row in h.concentration])
+        mu = h.prior_means + np.exp(h.prior_log_scale) * rng.standard_normal(h.prior_means.shape)
+        z = [rng.choice(q, p=h.initial_probs)]
+        for _ in range(t - 1):
+            z.append(rng.choice(q, p=a[z[-1]]))
+        out.append(mu[z] + np.exp(h.log_sigma[z]) * rng.standard_normal((t, mu.shape[1])))
+    return out
+
+
 def test_reconstruction_protocol_on_data_from_the_model():
     model = _true_model()
-    seqs = [np.asarray(s) for s in model.sample(jax.random.PRNGKey(1), 12, 60).x]
+    seqs = _draw(model, 1, 12, T_REC)
+    half = T_REC // 2
     res = evaluate_reconstruction(model, seqs, [0, 1], frames="first-half")
     # The channel-mean baseline: predict each hidden channel by its mean over the test set.
     allx = np.concatenate(seqs)
-    base = np.mean([((s[:30, :2] - allx[:, :2].mean(0)) ** 2).mean() for s in seqs])
+    base = np.mean([((s[:half, :2] - allx[:, :2].mean(0)) ** 2).mean() for s in seqs])
     assert res["pcc"] > 0.5
     assert res["mse"] < 0.3 * base
     assert len(res["per_sequence"]) == 12
     # Imputation leaves the observed entries untouched.
     obs = np.ones_like(seqs[0], dtype=bool)
-    obs[:30, :2] = False
+    obs[:half, :2] = False
     rec = model.reconstruct(np.where(obs, seqs[0], 0.0), obs)
     np.testing.assert_array_equal(rec[obs], seqs[0][obs])
 
 
 def test_likelihood_and_synthesis_protocols():
     model = _true_model()
-    seqs = [np.asarray(s) for s in model.sample(jax.random.PRNGKey(2), 12, 60).x]
+    seqs = _draw(model, 2, N_LIK, T_LIK)
     lk = evaluate_likelihood(model, seqs)
     score = model.score(seqs)
-    np.testing.assert_allclose(lk["per_frame_log_likelihood"], np.mean(np.asarray(score.log_likelihood) / 60.0))
-    syn, gen = evaluate_synthesis(model, 8, 60, seqs, seed=3)
-    assert len(gen) == 8 and gen[0].shape == (60, 6)
+    np.testing.assert_allclose(lk["per_frame_log_likelihood"], np.mean(np.asarray(score.log_likelihood) / T_LIK))
+    syn, gen = evaluate_synthesis(model, 8, T_GEN, seqs, seed=3)
+    assert len(gen) == 8 and gen[0].shape == (T_GEN, D)
     for key in ("ssim_vs_generated", "ssim_vs_reference", "ssim_training", "mmd"):
         assert key in syn
-    syn2, gen2 = evaluate_synthesis(model, 8, 60, seqs, seed=3)
+    syn2, gen2 = evaluate_synthesis(model, 8, T_GEN, seqs, seed=3)
     np.testing.assert_array_equal(gen[0], gen2[0])
 
 
@@ -180,7 +204,8 @@ def test_baseline_model_files_load_through_models_io(tmp_path):
 def test_fit_cli_baseline_method_round_trip(tmp_path, capsys):
     """``posehmm fit --method crbm`` writes a model file that ``posehmm evaluate`` reads."""
     model = tmp_path / "crbm.npz"
-    r = _cli(capsys, "fit", "demo", "--method", "crbm", "--out", str(model), "--json", "--quiet")
+    # --fps 10: a third of the demo frames at 30 fps, so the CRBM's default 200 epochs take well under a second.
+    r = _cli(capsys, "fit", "demo", "--method", "crbm", "--fps", "10", "--out", str(model), "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["kind"] == "crbm" and summary["iterations"] > 0 and np.isfinite(summary["objective"])
