@@ -10,8 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from jax.scipy.special import digamma, gammaln
+from jax.scipy.special import gammaln
 from scipy.optimize import linear_sum_assignment
+from scipy.special import digamma
 
 from posehmm.errors import InvalidValueError, ShapeError
 from posehmm.learn import adversarial as adv
@@ -56,7 +57,7 @@ def test_sampler_moments_match_the_prior():
     m = eta / s
     se = np.sqrt(m * (1 - m) / (s + 1) / n)
     assert np.all(np.abs(a.mean(0) - m) < Z_MAX * se)
-    e_log = np.asarray(digamma(jnp.asarray(eta)) - digamma(jnp.asarray(s)))
+    e_log = digamma(eta) - digamma(s)
     se_log = log_a.std(0) / np.sqrt(n)
     assert np.all(np.abs(log_a.mean(0) - e_log) < Z_MAX * se_log)
     mu = np.asarray(out.means)
@@ -183,7 +184,9 @@ def test_oracle_matches_finite_differences_and_brute_force_mc(mc_gradients):
     for field, idx in (("prior_means", (0, 0)), ("log_concentration", (1, 0)), ("log_sigma", (1, 0)),
                        ("initial_logits", (0,)), ("prior_log_scale", (0, 0))):
         def at(delta):
-            return float(value24(gen._replace(**{field: getattr(gen, field).at[idx].add(delta)})))
+            moved = np.array(getattr(gen, field))
+            moved[idx] += delta
+            return float(value24(gen._replace(**{field: moved})))
 
         fd = (at(h) - at(-h)) / (2 * h)
         np.testing.assert_allclose(float(getattr(exact, field)[idx]), fd, rtol=1e-6, atol=1e-9)
@@ -218,25 +221,33 @@ def test_reparameterised_estimators_have_lower_variance(mc_gradients):
         assert var["pathwise"][name] < var["reparam"][name]
 
 
+def _set(a, *updates):
+    """A NumPy copy of ``a`` with ``a[idx] = value`` for every ``(idx, value)`` (no eager scatter compiles)."""
+    a = np.array(a)
+    for idx, value in updates:
+        a[idx] = value
+    return a
+
+
 def test_nonfinite_sample_is_skipped_not_poisoning():
     gen = G.to_unconstrained(_tiny_hyper())
     full = G.sample_batch(jax.random.PRNGKey(5), gen, N_MANY, T_TINY)
-    batch = jax.tree_util.tree_map(lambda a: a[:B_MC], full)      # the compiled Monte Carlo shapes
+    batch = jax.tree_util.tree_map(lambda a: np.asarray(a)[:B_MC], full)      # the compiled Monte Carlo shapes
     mask = jnp.ones((B_MC, T_TINY), bool)
-    losses, gx = (a[:B_MC] for a in _losses(full.x))
+    losses, gx = (np.asarray(a)[:B_MC] for a in _losses(full.x))
     # A NaN loss in sample 3 (every estimator) and an infinite frame gradient in sample 2 (pathwise).
     everything = jnp.ones((B_MC,), bool)
-    bad = _all_gradients(gen, batch, mask, losses.at[3].set(jnp.nan), gx.at[2, 1, 0].set(jnp.inf), valid=everything)
+    bad = _all_gradients(gen, batch, mask, _set(losses, (3, np.nan)), _set(gx, ((2, 1, 0), np.inf)), valid=everything)
     # The same batch told explicitly which samples to use, with garbage in the unused ones: the
     # left-out samples have no influence at all (not on the mean, not on the others' baselines).
-    junk_losses, junk_gx = losses.at[3].set(1e3).at[2].set(-7.0), gx.at[2].set(5.0).at[3].set(-3.0)
-    use_3 = jnp.ones((B_MC,), bool).at[3].set(False)
-    use_23 = use_3.at[2].set(False)
+    junk_losses, junk_gx = _set(losses, (3, 1e3), (2, -7.0)), _set(gx, (2, 5.0), (3, -3.0))
+    use_3 = _set(np.ones((B_MC,), bool), (3, False))
+    use_23 = _set(use_3, (2, False))
     for estimator, use in (("score", use_3), ("reparam", use_3), ("pathwise", use_23)):
         got, valid = bad[estimator]
         assert np.asarray(valid).tolist() == np.asarray(use).tolist()
         if estimator != "pathwise":
-            junk_losses_e, junk_gx_e = losses.at[3].set(1e3), gx
+            junk_losses_e, junk_gx_e = _set(losses, (3, 1e3)), gx
         else:
             junk_losses_e, junk_gx_e = junk_losses, junk_gx
         want, _ = _all_gradients(gen, batch, mask, junk_losses_e, junk_gx_e, valid=use)[estimator]
@@ -247,7 +258,7 @@ def test_nonfinite_sample_is_skipped_not_poisoning():
             np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-12, atol=1e-14)
     # The mean is over the used samples only: with dL/dx = 1 the pathwise mu0 gradient is the
     # average number of frames spent in each state over the used sequences.
-    ones = jnp.ones_like(gx)
+    ones = np.ones_like(gx)
     got, _ = _all_gradients(gen, batch, mask, losses, ones, valid=use_23)["pathwise"]
     z = np.asarray(batch.states)[np.asarray(use_23)]
     want = np.stack([(z == q).sum(1) for q in range(2)], 1).mean(0)
@@ -266,7 +277,8 @@ def synthetic():
                       jnp.array([[-2.0], [2.0]]), jnp.log(jnp.full((2, 1), 0.3)))
     _, _, x = G.sample_hhmm(jax.random.PRNGKey(1), truth, N_SYN, T_SYN)
     # Ragged lengths: the last few sequences are shorter.
-    seqs = [np.asarray(x[n][: T_SYN - (n % 3)]) for n in range(N_SYN)]
+    x = np.asarray(x)
+    seqs = [x[n][: T_SYN - (n % 3)] for n in range(N_SYN)]
     start = truth._replace(prior_means=jnp.array([[-1.0], [3.0]]))
     return truth, seqs, start
 

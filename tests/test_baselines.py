@@ -157,7 +157,7 @@ def test_erd_loss_gradient_matches_finite_differences():
     analytic = sum(float(np.sum(np.asarray(g) * u)) for g, u in zip(grads, direction))
 
     def loss_at(eps):
-        moved = [leaf + eps * u for leaf, u in zip(leaves, direction)]
+        moved = [np.asarray(leaf) + eps * u for leaf, u in zip(leaves, direction)]   # NumPy: no eager compiles
         return float(value_and_grad(jax.tree_util.tree_unflatten(treedef, moved), windows, noise)[0])
 
     h = 1e-5
@@ -213,10 +213,10 @@ def test_gpdm_objective_gradient_matches_finite_differences():
     args = (y, ins, outs, firsts, jnp.asarray(2.0), jnp.asarray(1e-6))
     grad = _gpdm_value_and_grad(params, *args)[1]
     direction = gpdm_mod.GPDMParams(*(jnp.asarray(rng.standard_normal(np.shape(p))) for p in params))
-    analytic = sum(float(jnp.sum(g * u)) for g, u in zip(grad, direction))
+    analytic = sum(float(np.sum(np.asarray(g) * np.asarray(u))) for g, u in zip(grad, direction))
 
-    def at(eps):
-        moved = gpdm_mod.GPDMParams(*(p + eps * u for p, u in zip(params, direction)))
+    def at(eps):   # moved in NumPy: no eager compiles
+        moved = gpdm_mod.GPDMParams(*(np.asarray(p) + eps * np.asarray(u) for p, u in zip(params, direction)))
         return float(_gpdm_value_and_grad(moved, *args)[0])
 
     h = 1e-5
