@@ -106,7 +106,8 @@ def _hmmlearn_model(params):
     return m
 
 
-@pytest.mark.parametrize("q,d,t,seed", [(4, 3, 200, 0), (7, 5, 150, 1)])
+# The first case is long (the shapes of test_long_sequence_finite_and_chunked, so their programs are shared).
+@pytest.mark.parametrize("q,d,t,seed", [(4, 3, 100_000, 0), (7, 5, 150, 1)])
 def test_hmmlearn_oracle(q, d, t, seed):
     params = _params(seed, q, d)
     x = np.asarray(_data(seed, params, t))
@@ -181,15 +182,17 @@ def test_missing_channels_equal_deleted_channels():
 def test_long_sequence_finite_and_chunked():
     params = _params(8, 4, 3)
     x = np.asarray(_data(8, params, 100_000))
-    total = hmm.forward_filter(params, x)
-    assert np.isfinite(float(total.log_likelihood))
-    carry = None
+    total = float(hmm.log_likelihood(params, x))
+    assert np.isfinite(total)
+    # Chunked filtering, every chunk started from the previous one's phi_{T+1} (the first from pi:
+    # one compiled program for the four chunks).
+    carry = params.initial_probs
     acc = 0.0
     for chunk in np.split(x, 4):
         f = hmm.forward_filter(params, chunk, initial_predicted=carry)
         acc += float(f.log_likelihood)
         carry = f.next_predicted
-    np.testing.assert_allclose(acc, float(total.log_likelihood), rtol=1e-10)
+    np.testing.assert_allclose(acc, total, rtol=1e-10)
     post = hmm.posteriors(params, x)
     assert np.all(np.isfinite(np.asarray(post.smoothed_probs)))
     np.testing.assert_allclose(np.asarray(post.smoothed_probs).sum(1), 1.0, rtol=1e-9)
@@ -314,7 +317,7 @@ def test_impossible_frame_stays_finite():
     """A frame whose only likely state is unreachable (zero transition) gives finite posteriors."""
     params = hmm.HMMParams(jnp.array([1.0, 0.0]), jnp.array([[1.0, 0.0], [0.5, 0.5]]),
                            jnp.array([[0.0], [100.0]]), jnp.zeros((2, 1)))
-    x = np.array([[0.0], [100.0], [0.0]])
+    x = np.array([[0.0], [100.0], [0.0], [0.0], [0.0]])      # 5 frames, like `long` below: one compile
     post = hmm.posteriors(params, x)
     # Several such frames in a row: unnormalised backward messages of the unreachable state would
     # grow by e^700 per frame and overflow.

@@ -164,17 +164,25 @@ def _closed_form_t1(params: HMMParams, x1) -> HMMParams:
                      gamma[:, None] * ((x1 - mu) ** 2 / var - 1))
 
 
-@pytest.mark.parametrize("method", ["fisher", "forward"])
-def test_missing_channels_equal_deleted_channels(model, method):
-    """Channel 1 marginalised out everywhere (and frame 3 entirely) gets zero gradient; the rest
-    equals the enumerated gradient of the model with that channel deleted."""
+@pytest.fixture(scope="module")
+def missing(model):
+    """Channel 1 hidden everywhere and frame 3 entirely, with the enumerated gradient of the model with
+    that channel deleted (3^12 paths: computed once for both methods)."""
     params, x = model
     obs = np.ones_like(x, dtype=bool)
     obs[:, 1] = False
     obs[3, 0] = False
-    got = loglik_grad(params, x, method=method, observed=obs)
     small = HMMParams(params.initial_probs, params.transition_matrix, params.means[:, :1], params.log_sigma[:, :1])
-    _, want = _brute_force(small, x[:, :1], observed=obs[:, :1])
+    return obs, _brute_force(small, x[:, :1], observed=obs[:, :1])[1]
+
+
+@pytest.mark.parametrize("method", ["fisher", "forward"])
+def test_missing_channels_equal_deleted_channels(model, missing, method):
+    """Channel 1 marginalised out everywhere (and frame 3 entirely) gets zero gradient; the rest
+    equals the enumerated gradient of the model with that channel deleted."""
+    params, x = model
+    obs, want = missing
+    got = loglik_grad(params, x, method=method, observed=obs)
     assert np.all(np.asarray(got.means)[:, 1] == 0) and np.all(np.asarray(got.log_sigma)[:, 1] == 0)
     for name, g, w in zip(HMMParams._fields, got, want):
         g = np.asarray(g)[..., :1] if name in ("means", "log_sigma") else g
