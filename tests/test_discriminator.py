@@ -112,10 +112,11 @@ def test_single_sequence_gradient_matches_finite_differences(batch):
 
 def test_hmm_pair_nonfinite_sample_is_skipped(batch):
     pair, xr, mr, xf, mf = batch
-    bad = xf.at[2, 0, 1].set(jnp.nan)
+    bad = np.array(xf)
+    bad[2, 0, 1] = np.nan
     grads, stats = _loss_and_grad(pair, xr, mr, bad, mf)
     # Want: the loss with the NaN sequence left out of the generated mean (clean data there).
-    _, want = _oracle(pair, xr, mr, xf, mf, jnp.array([1.0, 1.0, 0.0, 1.0]))
+    _, want = _oracle(pair, xr, mr, xf, mf, np.array([1.0, 1.0, 0.0, 1.0]))
     assert int(stats.num_skipped) == 1
     for g, w in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(want)):
         assert np.all(np.isfinite(np.asarray(g)))
@@ -174,9 +175,10 @@ def test_cnn_gradient_matches_autodiff_and_skips_nonfinite(batch, cnn):
     for g, w in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(want)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12)
     # A NaN frame in one generated sequence: same as the loss over the other sequences only.
-    bad = xf.at[1, 3, 0].set(jnp.nan)
+    bad = np.array(xf)
+    bad[1, 3, 0] = np.nan
     grads, stats = _cnn_loss_and_grad(cnn, xr, mr, bad, mf)
-    _, want = _cnn_oracle(cnn, xr, mr, xf, mf, jnp.array([1.0, 0.0, 1.0, 1.0]))
+    _, want = _cnn_oracle(cnn, xr, mr, xf, mf, np.array([1.0, 0.0, 1.0, 1.0]))
     assert int(stats.num_skipped) == 1
     for g, w in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(want)):
         assert np.all(np.isfinite(np.asarray(g)))
@@ -186,10 +188,10 @@ def test_cnn_gradient_matches_autodiff_and_skips_nonfinite(batch, cnn):
 def test_cnn_logit_ignores_padding(batch, cnn):
     _, xr, mr, _, _ = batch
     # Junk in the padded frames changes nothing; padding equals the implicit zero border.
-    junk = jnp.where(mr[..., None], xr, 5.0)
-    logits = jax.jit(jax.vmap(cnn))(jnp.concatenate([xr, junk]), jnp.concatenate([mr, mr]))
-    np.testing.assert_allclose(np.asarray(logits[N:]), np.asarray(logits[:N]), rtol=1e-12)
-    full = jnp.ones((N, T), bool)
-    assert not np.allclose(np.asarray(jax.jit(jax.vmap(cnn))(jnp.concatenate([xr, junk]),
-                                                             jnp.concatenate([full, full]))[N:]),
-                           np.asarray(logits[:N]))
+    junk = np.where(np.asarray(mr)[..., None], np.asarray(xr), 5.0)
+    cnn_logits = jax.jit(jax.vmap(cnn))                       # one compiled program for both calls
+    logits = np.asarray(cnn_logits(np.concatenate([xr, junk]), np.concatenate([mr, mr])))
+    np.testing.assert_allclose(logits[N:], logits[:N], rtol=1e-12)
+    full = np.ones((N, T), bool)
+    assert not np.allclose(np.asarray(cnn_logits(np.concatenate([xr, junk]), np.concatenate([full, full])))[N:],
+                           logits[:N])
