@@ -331,3 +331,26 @@ def test_impossible_frame_stays_finite():
     np.testing.assert_allclose(np.asarray(post.smoothed_probs)[:, 0], 1.0)
     # The floor is the only approximation: the frame costs about 700 nats (float64), not -inf.
     assert -800 < float(post.log_likelihood) < -600
+
+
+def test_em_step_and_gradient_hold_no_second_copy_of_the_data():
+    """The E-step statistics and the Fisher gradient reuse the emission's data and squares (float64:
+    no centring). XLA still duplicates the cheap square into its two consumers (the emission's and
+    the statistics' matrix products), so two (N, T, D) temporaries; a separately centred copy for
+    the statistics made it three. (N, T, Q) messages are small here: Q = 2 << D = 64."""
+    from functools import partial
+
+    from posehmm.gradients import loglik_grad
+    from posehmm.learn.em import em_step
+
+    dtype = jnp.float64
+    n, t, d, q = 2, 64, 64, 2
+    params = hmm.HMMParams(jnp.full(q, 0.5, dtype), jnp.full((q, q), 0.5, dtype), jnp.zeros((q, d), dtype),
+                           jnp.zeros((q, d), dtype))
+    x, mask = jnp.zeros((n, t, d), dtype), jnp.ones((n, t), bool)
+    grad = jax.jit(jax.vmap(partial(loglik_grad, method="fisher"), in_axes=(None, 0, 0)))
+    x_bytes = x.size * x.dtype.itemsize
+    for compiled in (em_step.lower(params, x, mask, jnp.zeros(d, dtype), jnp.asarray(1e-3, dtype)).compile(),
+                     grad.lower(params, x, mask).compile()):
+        temp = compiled.memory_analysis().temp_size_in_bytes
+        assert temp <= 2.5 * x_bytes, temp / x_bytes

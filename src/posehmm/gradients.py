@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .errors import InvalidValueError
+from .hmm.emissions import _features
 from .hmm.inference import _backward, _forward, _log_likelihood, _prepare
 from .hmm.params import HMMParams
 
@@ -52,26 +53,23 @@ def _grad_fisher(params: HMMParams, x, mask, observed):
     :math:`\\pi_i` or :math:`A_{ij}` is zero.
     """
     dtype = jnp.result_type(params.means)
-    lik, shift, m = _prepare(params, x, mask, observed)
+    # The emission's centred data and squares (the mean of the means as centre in float32, none in
+    # float64), computed once for the likelihoods and the emission part below.
+    features = _features(params, x, observed)
+    centre, xo, xo2 = features
+    lik, shift, m = _prepare(params, x, mask, observed, features)
     _, alphas, _, _, _ = _forward(params, lik, shift, m, None)
     gamma, r = _backward(params, lik, alphas, m)                   # (T, Q) each, zero on padding
     g_pi = r[0]
     g_a = alphas[:-1].T @ r[1:]                                    # (Q, Q)
-    # Emission part about a centre (the mean of the means) so float32 keeps its digits.
-    x = jnp.asarray(x, dtype)
-    centre = jnp.mean(params.means, axis=0)
-    xc = x - centre
-    mc = params.means - centre
+    mc = params.means if centre is None else params.means - centre
     prec = jnp.exp(-2.0 * params.log_sigma)
     if observed is None:
         occ = jnp.sum(gamma, axis=0)[:, None]                      # (Q, 1)
-        s1 = gamma.T @ xc
-        s2 = gamma.T @ (xc * xc)
     else:
-        o = jnp.asarray(observed, dtype)
-        occ = gamma.T @ o                                          # (Q, D)
-        s1 = gamma.T @ (xc * o)
-        s2 = gamma.T @ (xc * xc * o)
+        occ = gamma.T @ jnp.asarray(observed, dtype)               # (Q, D)
+    s1 = gamma.T @ xo
+    s2 = gamma.T @ xo2
     # sum_t gamma (x - mu) and sum_t gamma (x - mu)^2 from the centred moments.
     d1 = s1 - occ * mc
     d2 = s2 - 2.0 * mc * s1 + occ * mc * mc

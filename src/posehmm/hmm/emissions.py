@@ -12,26 +12,50 @@ from .params import HMMParams
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
+def _centre(params: HMMParams):
+    """The point data and means are centred on before squaring: the mean of the means in float32,
+    ``None`` (no centring) in float64.
+
+    Centring removes large common offsets (mm-scale mocap) before the expansion
+    (x - mu)^2 = x^2 - 2 x mu + mu^2, which would cancel in float32. In float64 the expansion keeps
+    ~1e-10 absolute accuracy even at offsets of 1e3, so the (T, D) centred copy, whose fresh memory
+    costs as much as the matrix product, is skipped.
+    """
+    if jnp.finfo(jnp.result_type(params.means)).eps > 1e-10:
+        return jnp.mean(params.means, axis=0)
+    return None
+
+
+def _features(params: HMMParams, x, observed=None):
+    """``(centre, xo, xo2)``: the centred data (``(T, D)``, zeroed where unobserved) and its square.
+
+    The E-step statistics and the Fisher gradient compute these once and pass them to the emission,
+    so a program holds no second centred copy of the data (each ``(T, D)`` temporary is a fresh,
+    page-faulted allocation on every call once it exceeds malloc's mmap threshold, 32 MiB).
+    """
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
-    means = params.means
+    centre = _centre(params)
+    xc = x if centre is None else x - centre
+    if observed is None:
+        xo, xo2 = xc, xc * xc
+    else:
+        xo = xc * jnp.asarray(observed, dtype)
+        xo2 = xo * xc
+    return centre, xo, xo2
+
+
+def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None, features=None) -> jax.Array:
+    dtype = jnp.result_type(params.means)
+    centre, xo, xo2 = _features(params, x, observed) if features is None else features
+    means = params.means if centre is None else params.means - centre
     log_sigma = params.log_sigma
     prec = jnp.exp(-2.0 * log_sigma)                                   # (Q, D)
-    if jnp.finfo(dtype).eps > 1e-10:
-        # Centre data and means on the mean of the means: removes large common offsets (mm-scale
-        # mocap) before the expansion (x - mu)^2 = x^2 - 2 x mu + mu^2, which would cancel in float32.
-        # In float64 the expansion keeps ~1e-10 absolute accuracy even at offsets of 1e3, so the
-        # (T, D) centred copy, whose fresh memory costs as much as the matrix product, is skipped.
-        centre = jnp.mean(means, axis=0)
-        x = x - centre
-        means = means - centre
     const = means * means * prec + 2.0 * log_sigma + _LOG_2PI          # (Q, D)
     if observed is None:
-        return -0.5 * ((x * x) @ prec.T + x @ (-2.0 * means * prec).T + jnp.sum(const, axis=-1))
+        return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * means * prec).T + jnp.sum(const, axis=-1))
     o = jnp.asarray(observed, dtype)
-    xo = x * o
-    return -0.5 * ((xo * x) @ prec.T + xo @ (-2.0 * means * prec).T + o @ const.T)
+    return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * means * prec).T + o @ const.T)
 
 
 _emission_ll_jit = jax.jit(_emission_ll)

@@ -60,8 +60,8 @@ class Posterior(NamedTuple):
     log_normalizers: jax.Array
 
 
-def _prepare(params: HMMParams, x, mask, observed):
-    ll = _emission_ll(params, x, observed)                       # (T, Q)
+def _prepare(params: HMMParams, x, mask, observed, features=None):
+    ll = _emission_ll(params, x, observed, features)             # (T, Q)
     t = ll.shape[0]
     m = jnp.ones((t,), bool) if mask is None else jnp.asarray(mask, bool)
     shift = jnp.max(ll, axis=-1)                                  # (T,)
@@ -146,8 +146,8 @@ def _backward(params: HMMParams, lik, alphas, m):
     return gamma, jnp.concatenate([r0[None], r_next], axis=0)
 
 
-def _posteriors(params, x, mask, observed):
-    lik, shift, m = _prepare(params, x, mask, observed)
+def _posteriors(params, x, mask, observed, features=None):
+    lik, shift, m = _prepare(params, x, mask, observed, features)
     _, alphas, _, log_c, _ = _forward(params, lik, shift, m, None)
     gamma, r = _backward(params, lik, alphas, m)
     xi_sum = params.transition_matrix * (alphas[:-1].T @ r[1:])

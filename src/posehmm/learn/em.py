@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
+from ..hmm.emissions import _features
 from ..hmm.inference import _posteriors
 from ..hmm.params import HMMParams
 
@@ -43,20 +44,23 @@ class SufficientStats(NamedTuple):
 
 def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> SufficientStats:
     """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``."""
-    post = _posteriors(params, x, mask, observed)
     dtype = jnp.result_type(params.means)
-    x = jnp.asarray(x, dtype)
-    xc = x if centre is None else x - centre
+    # Moments about the emission's own centre (the posteriors' emission reuses these centred data
+    # and squares), then shifted exactly to the requested centre.
+    features = _features(params, x, observed)
+    c_e, xo, xo2 = features
+    post = _posteriors(params, x, mask, observed, features)
     gamma = post.smoothed_probs
     if observed is None:
         occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], params.means.shape)
-        sx = gamma.T @ xc
-        sxx = gamma.T @ (xc * xc)
     else:
-        o = jnp.asarray(observed, dtype)
-        occ = gamma.T @ o
-        sx = gamma.T @ (xc * o)
-        sxx = gamma.T @ (xc * xc * o)
+        occ = gamma.T @ jnp.asarray(observed, dtype)
+    s1 = gamma.T @ xo
+    s2 = gamma.T @ xo2
+    zero = jnp.zeros(params.means.shape[-1], dtype)
+    delta = (zero if c_e is None else c_e) - (zero if centre is None else jnp.asarray(centre, dtype))
+    sx = s1 + occ * delta
+    sxx = s2 + 2.0 * delta * s1 + occ * delta * delta
     return SufficientStats(post.log_likelihood, gamma[0], post.transition_counts, occ, sx, sxx)
 
 
