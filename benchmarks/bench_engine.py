@@ -17,6 +17,12 @@ Usage::
     python benchmarks/bench_engine.py                        # everything (several minutes)
     python benchmarks/bench_engine.py --configs A,B --dtypes float64 --repeats 3
     python benchmarks/bench_engine.py --quick                # config A, float32, few repeats
+    python benchmarks/bench_engine.py --configs D --hugepages  # malloc with transparent huge pages
+
+Large configurations (D: one (N, T, D) float64 array is 65 MB) are dominated on glibc by first-touch
+page faults: XLA allocates a program's temporaries as one block, above malloc's mmap threshold
+(32 MiB) that block is a fresh mapping on every call, and every 4 KiB page of it faults. The header
+prints the ``GLIBC_TUNABLES`` in effect.
 """
 
 from __future__ import annotations
@@ -49,6 +55,9 @@ def parse_args(argv=None):
     p.add_argument("--no-peers", action="store_true", help="time posehmm only")
     p.add_argument("--no-grad-compare", action="store_true", help="skip the forward-vs-fisher gradient table")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hugepages", action="store_true",
+                   help="run with GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (transparent huge pages for malloc's large "
+                        "mappings: far fewer first-touch page faults on big temporaries, for every library timed)")
     args = p.parse_args(argv)
     if args.quick:
         args.configs, args.dtypes, args.repeats = "A", "float32", 2
@@ -294,7 +303,7 @@ def run_dtype(args, dtype: str) -> None:
 
     peak = measure_peak_gflops(dtype)
     print(f"\n=== {dtype} | jax {jax.__version__} on {jax.devices()[0].platform} ({os.cpu_count()} cores) | "
-          f"hmmlearn {hmmlearn.__version__} | {dyn_note}")
+          f"hmmlearn {hmmlearn.__version__} | {dyn_note} | GLIBC_TUNABLES={os.environ.get('GLIBC_TUNABLES', '')!r}")
     print(f"peak (jnp.matmul 2048^2, {dtype}): {peak:.1f} GFLOP/s")
     for cfg in args.configs:
         n, t, d, q = CONFIGS[cfg]
@@ -339,7 +348,12 @@ def run_dtype(args, dtype: str) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    if len(args.dtypes) == 1:
+    env = None
+    if args.hugepages and "glibc.malloc.hugetlb" not in os.environ.get("GLIBC_TUNABLES", ""):
+        # glibc reads its tunables at start-up: the timing runs in child processes that have them.
+        env = dict(os.environ)
+        env["GLIBC_TUNABLES"] = ":".join(filter(None, [env.get("GLIBC_TUNABLES"), "glibc.malloc.hugetlb=1"]))
+    if len(args.dtypes) == 1 and env is None:
         for dt in args.dtypes:
             run_dtype(args, dt)
         return 0
@@ -349,7 +363,7 @@ def main(argv=None) -> int:
         cmd = [sys.executable, os.path.abspath(__file__), "--configs", ",".join(args.configs), "--dtypes", dt,
                "--repeats", str(args.repeats), "--seed", str(args.seed)]
         cmd += ["--no-peers"] * args.no_peers + ["--no-grad-compare"] * args.no_grad_compare
-        rc |= subprocess.call(cmd)
+        rc |= subprocess.call(cmd, env=env)
     return rc
 
 
