@@ -313,6 +313,30 @@ def test_em_increases_likelihood_and_recovers_parameters():
                                np.asarray(truth.transition_matrix)[np.ix_(ref, ref)], atol=0.05)
 
 
+@pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-9), (jnp.float32, 2e-6)])
+def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
+    """The batch EM step (flat moment products over N*T frames) equals the M-step of the summed
+    per-sequence E-step statistics, on a ragged batch with an offset of 100 (float32 included; the
+    float64 moments are about 0, so the two summation orders differ by ~offset^2 * eps in the variances)."""
+    from posehmm.learn import em
+
+    rng = np.random.default_rng(3)
+    q, d, n, t = 3, 2, 5, 16
+    params = hmm.HMMParams(*(jnp.asarray(v, dtype) for v in (
+        rng.dirichlet(np.ones(q)), rng.dirichlet(np.ones(q), q), rng.standard_normal((q, d)) + 100.0,
+        0.3 * rng.standard_normal((q, d)))))
+    mask = np.arange(t)[None] < np.array([16, 3, 9, 1, 12])[:, None]
+    x = jnp.asarray(np.where(mask[..., None], rng.standard_normal((n, t, d)) + 100.0, 0.0), dtype)
+    centre, mv = jnp.asarray(np.asarray(x)[mask].mean(0), dtype), jnp.asarray(1e-3, dtype)
+    new, ll = em.em_step(params, x, jnp.asarray(mask), centre, mv)
+    stats = em.batch_e_step(params, x, jnp.asarray(mask), None, centre)
+    total = jax.tree_util.tree_map(lambda s: jnp.sum(s, axis=0), stats)
+    ref = em.m_step(total, centre, mv, params)
+    np.testing.assert_allclose(float(ll), float(total.log_likelihood), rtol=rtol)
+    for a, b in zip(new, ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol)
+
+
 def test_impossible_frame_stays_finite():
     """A frame whose only likely state is unreachable (zero transition) gives finite posteriors."""
     params = hmm.HMMParams(jnp.array([1.0, 0.0]), jnp.array([[1.0, 0.0], [0.5, 0.5]]),

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm.emissions import _features
+from ..hmm.emissions import _centre, _features
 from ..hmm.inference import _posteriors
 from ..hmm.params import HMMParams
 
@@ -55,13 +55,16 @@ def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> Suffi
         occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], params.means.shape)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)
-    s1 = gamma.T @ xo
-    s2 = gamma.T @ xo2
-    zero = jnp.zeros(params.means.shape[-1], dtype)
-    delta = (zero if c_e is None else c_e) - (zero if centre is None else jnp.asarray(centre, dtype))
-    sx = s1 + occ * delta
-    sxx = s2 + 2.0 * delta * s1 + occ * delta * delta
+    sx, sxx = _shift_moments(c_e, centre, occ, gamma.T @ xo, gamma.T @ xo2)
     return SufficientStats(post.log_likelihood, gamma[0], post.transition_counts, occ, sx, sxx)
+
+
+def _shift_moments(c_from, c_to, occ, s1, s2):
+    """Exact change of centre: ``sum w (x - c_from)`` and ``sum w (x - c_from)^2`` (``s1``, ``s2``) to the
+    same sums about ``c_to`` (``None`` means 0 for either centre)."""
+    zero = jnp.zeros(s1.shape[-1], s1.dtype)
+    delta = (zero if c_from is None else c_from) - (zero if c_to is None else jnp.asarray(c_to, s1.dtype))
+    return s1 + occ * delta, s2 + 2.0 * delta * s1 + occ * delta * delta
 
 
 def batch_e_step(params: HMMParams, x, mask, observed=None, centre=None) -> SufficientStats:
@@ -94,8 +97,20 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 
 
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
-    stats = batch_e_step(params, x, mask, None, centre)
-    total = jax.tree_util.tree_map(lambda s: jnp.sum(s, axis=0), stats)
+    # Posteriors per sequence; the emission moments summed over the batch as two (Q, N*T) @ (N*T, D)
+    # products, not N small per-sequence ones (about twice as fast on the 2-core machine).
+    dtype = jnp.result_type(params.means)
+    x = jnp.asarray(x, dtype)
+    xo, xo2 = jax.vmap(lambda xn: _features(params, xn)[1:])(x)
+    c_e = _centre(params)
+    features = (c_e, xo, xo2)
+    post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None, (None, 0, 0)))(params, x, mask, None, features)
+    q, d = params.means.shape
+    gamma = post.smoothed_probs.reshape(-1, q)                   # (N*T, Q), zero at padded frames
+    occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], (q, d))
+    sx, sxx = _shift_moments(c_e, centre, occ, gamma.T @ xo.reshape(-1, d), gamma.T @ xo2.reshape(-1, d))
+    total = SufficientStats(jnp.sum(post.log_likelihood), jnp.sum(post.smoothed_probs[:, 0], axis=0),
+                            jnp.sum(post.transition_counts, axis=0), occ, sx, sxx)
     return m_step(total, centre, min_variance, params), total.log_likelihood
 
 
