@@ -81,10 +81,12 @@ def _forward(params: HMMParams, lik, shift, m, initial_predicted):
     def step(phi, inp):
         f, valid = inp
         u = phi * f
+        # c >= the likelihood-ratio floor (phi sums to 1), so 1/c is finite. Normalising after the
+        # product, (u A) / c, lets XLA fuse the division into the masking: fewer kernels per step.
         c = jnp.sum(u)
-        alpha = jnp.where(c > 0, u / jnp.where(c > 0, c, 1.0), phi)
-        alpha = jnp.where(valid, alpha, phi)
-        phi_next = jnp.where(valid, alpha @ a, phi)
+        inv = 1.0 / c
+        alpha = jnp.where(valid, u * inv, phi)
+        phi_next = jnp.where(valid, (u @ a) * inv, phi)
         c = jnp.where(valid, c, 1.0)
         return phi_next, (phi, alpha, c)
 
@@ -132,8 +134,9 @@ def _backward(params: HMMParams, lik, alphas, m):
         w = f_next * beta_next
         b = a @ w
         z = jnp.dot(alpha, b)
-        r_next = jnp.where(valid_next, jnp.minimum(safe_div(w, z), big), 0.0)
-        beta = jnp.where(valid_next, jnp.minimum(safe_div(b, z), big), jnp.ones_like(beta_next))
+        inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)    # one scalar division per step
+        r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
+        beta = jnp.where(valid_next, jnp.minimum(b * inv, big), jnp.ones_like(beta_next))
         return beta, (beta, r_next)
 
     ones = jnp.ones((q,), dtype)
