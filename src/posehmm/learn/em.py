@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm.emissions import _centre, _features
+from ..hmm.emissions import _features
 from ..hmm.inference import _posteriors
 from ..hmm.params import HMMParams
 
@@ -98,12 +98,10 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     # Posteriors per sequence; the emission moments summed over the batch as two (Q, N*T) @ (N*T, D)
-    # products, not N small per-sequence ones (about twice as fast on the 2-core machine).
-    dtype = jnp.result_type(params.means)
-    x = jnp.asarray(x, dtype)
-    xo, xo2 = jax.vmap(lambda xn: _features(params, xn)[1:])(x)
-    c_e = _centre(params)
-    features = (c_e, xo, xo2)
+    # products rather than N per-sequence ones (the moments twice as fast on config B, measured).
+    x = jnp.asarray(x, jnp.result_type(params.means))
+    features = _features(params, x)                              # centre (D,) or None; (N, T, D) twice
+    c_e, xo, xo2 = features
     post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None, (None, 0, 0)))(params, x, mask, None, features)
     q, d = params.means.shape
     gamma = post.smoothed_probs.reshape(-1, q)                   # (N*T, Q), zero at padded frames
