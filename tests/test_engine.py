@@ -378,3 +378,68 @@ def test_em_step_and_gradient_hold_no_second_copy_of_the_data():
                      grad.lower(params, x, mask).compile()):
         temp = compiled.memory_analysis().temp_size_in_bytes
         assert temp <= 2.5 * x_bytes, temp / x_bytes
+
+
+@pytest.mark.parametrize("n, per_sequence_params", [(5, False), (40, False), (6, True)])
+def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
+    """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
+    the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
+    per-sequence matrices. Each must equal the per-sequence scans, run here one sequence at a time by
+    ``lax.map``, on a ragged batch with a forbidden transition; and derivatives must be unchanged."""
+    from posehmm.gradients import loglik_grad
+    from posehmm.hmm._batched import _MATMUL_MIN_BATCH
+
+    assert (n >= _MATMUL_MIN_BATCH) == (n == 40)
+    q, d, t = 3, 2, 17
+    each = [hmm.random_params(jax.random.PRNGKey(11 + i), q, d, dtype=jnp.float64)
+            for i in range(n if per_sequence_params else 1)]
+    ps = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *each)
+    a = ps.transition_matrix.at[:, 0, 2].set(0.0)
+    ps = ps._replace(transition_matrix=a / jnp.sum(a, axis=-1, keepdims=True))
+    params = ps if per_sequence_params else jax.tree_util.tree_map(lambda v: v[0], ps)
+    rng = np.random.default_rng(n)
+    lengths = rng.integers(1, t + 1, n)
+    lengths[0] = t
+    p0 = jax.tree_util.tree_map(lambda v: v[0], ps)
+    x, mask = hmm.pad_batch([_data(int(s), p0, int(ln)) for s, ln in enumerate(lengths)])
+    pax = 0 if per_sequence_params else None
+
+    def both(fn):
+        """``fn(params, x, mask)`` vmapped (batch rules) and ``lax.map``-ped (one sequence at a time)."""
+        batched = jax.jit(jax.vmap(fn, in_axes=(pax, 0, 0)))(params, x, mask)
+        if per_sequence_params:
+            single = jax.lax.map(lambda a: fn(*a), (params, x, mask))
+        else:
+            single = jax.lax.map(lambda a: fn(params, *a), (x, mask))
+        return batched, single
+
+    def grad_of_total(p, xx):
+        return jnp.sum(jax.vmap(hmm.log_likelihood, in_axes=(pax, 0, 0))(p, xx, mask))
+
+    checks = {
+        "forward_filter": both(hmm.forward_filter),
+        "posteriors": both(hmm.posteriors),
+        "viterbi": both(hmm.viterbi),
+        "fisher": both(lambda p, xx, mm: loglik_grad(p, xx, mm, method="fisher")),
+        "autodiff": both(lambda p, xx, mm: loglik_grad(p, xx, mm, method="autodiff")),
+    }
+    for name, (got, want) in checks.items():
+        for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            if jnp.issubdtype(g.dtype, jnp.integer):
+                np.testing.assert_array_equal(np.asarray(g), np.asarray(w), err_msg=name)
+            else:
+                np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-11, atol=1e-12, err_msg=name)
+    assert np.all(np.asarray(checks["viterbi"][0][0])[~mask] == -1)
+    # reverse mode through the vmapped likelihood (batch rule in the primal) against finite differences
+    gp, gx = jax.grad(grad_of_total, argnums=(0, 1))(params, jnp.asarray(x))
+    eps = 1e-6
+    for leaf_idx, (name, leaf) in enumerate(zip(hmm.HMMParams._fields, params)):
+        if name in ("initial_probs", "transition_matrix"):
+            continue
+        bump = np.zeros(leaf.shape)
+        bump.flat[1] = eps
+        up = params._replace(**{name: leaf + bump})
+        dn = params._replace(**{name: leaf - bump})
+        fd = (grad_of_total(up, x) - grad_of_total(dn, x)) / (2 * eps)
+        np.testing.assert_allclose(float(np.asarray(gp[leaf_idx]).flat[1]), float(fd), rtol=1e-6, atol=1e-6)
+    assert np.all(np.asarray(gx)[~mask] == 0.0)

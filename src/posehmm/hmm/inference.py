@@ -17,8 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
+from ._batched import backward_kernel, forward_kernel
 from .emissions import _emission_ll
 from .params import HMMParams
 
@@ -74,23 +74,8 @@ def _prepare(params: HMMParams, x, mask, observed, features=None):
 
 
 def _forward(params: HMMParams, lik, shift, m, initial_predicted):
-    a = params.transition_matrix
     phi0 = params.initial_probs if initial_predicted is None else initial_predicted
-    phi0 = jnp.asarray(phi0, lik.dtype)
-
-    def step(phi, inp):
-        f, valid = inp
-        u = phi * f
-        # c >= the likelihood-ratio floor (phi sums to 1), so 1/c is finite. Normalising after the
-        # product, (u A) / c, lets XLA fuse the division into the masking: fewer kernels per step.
-        c = jnp.sum(u)
-        inv = 1.0 / c
-        alpha = jnp.where(valid, u * inv, phi)
-        phi_next = jnp.where(valid, (u @ a) * inv, phi)
-        c = jnp.where(valid, c, 1.0)
-        return phi_next, (phi, alpha, c)
-
-    phi_last, (phis, alphas, cs) = lax.scan(step, phi0, (lik, m))
+    phis, alphas, cs, phi_last = forward_kernel(params.transition_matrix, jnp.asarray(phi0, lik.dtype), lik, m)
     log_c = jnp.where(m, jnp.log(cs) + shift, 0.0)
     return phis, alphas, cs, log_c, phi_last
 
@@ -121,27 +106,13 @@ def _backward(params: HMMParams, lik, alphas, m):
 
     Returns ``(gamma (T, Q), r (T, Q))``, both zero at padded frames.
     """
-    a = params.transition_matrix
-    q = lik.shape[-1]
     dtype = lik.dtype
     big = float(np.sqrt(np.finfo(dtype).max))
 
     def safe_div(num, den):
         return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
 
-    def step(beta_next, inp):
-        f_next, alpha, valid_next = inp
-        w = f_next * beta_next
-        b = a @ w
-        z = jnp.dot(alpha, b)
-        inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)    # one scalar division per step
-        r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
-        beta = jnp.where(valid_next, jnp.minimum(b * inv, big), jnp.ones_like(beta_next))
-        return beta, (beta, r_next)
-
-    ones = jnp.ones((q,), dtype)
-    _, (betas, r_next) = lax.scan(step, ones, (lik[1:], alphas[:-1], m[1:]), reverse=True)
-    betas = jnp.concatenate([betas, ones[None]], axis=0)
+    betas, r_next = backward_kernel(params.transition_matrix, lik, alphas, m)
     mf = m.astype(dtype)[:, None]
     gamma = safe_div(alphas * betas, jnp.sum(alphas * betas, axis=-1, keepdims=True)) * mf
     w0 = lik[0] * betas[0]

@@ -1,0 +1,239 @@
+"""Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
+
+Each recursion below is written for one sequence (``(T, Q)`` arrays) and is what ``jit``, ``grad``
+and ``jvp`` see. Under ``jax.vmap`` a plain per-sequence scan carries ``(N, Q)`` rows and multiplies
+them by the ``(Q, Q)`` transition matrix with a matrix product whose inner dimension is only Q;
+measured on 2 cores that runs at a few GFLOP/s. The batch rules here carry ``(Q, N)`` instead: every
+elementwise operation runs along the batch (contiguous, vectorised) and the transition is one
+``(Q, Q) @ (Q, N)`` product (or, for small batches or per-sequence matrices, Q fused multiply-adds
+of ``(Q, N)`` rows). Measured forward passes, float32, same process: 4-6x faster on
+(N, T, Q) = (64, 256, 10) and (1024, 128, 10), 2.4x on (8, 2048, 20).
+
+Derivatives never see the batch rules: :func:`vmap_specialised` wraps each kernel in a
+``custom_vjp`` whose backward pass differentiates the per-sequence code, so reverse mode, under
+``vmap`` or not, gives exactly the plain scans' gradients (forward-mode ``jvp`` is not supported).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.custom_batching import custom_vmap
+
+# Below this batch size a shared transition matrix is applied as Q multiply-adds of (Q, N) rows;
+# at and above it as one (Q, Q) @ (Q, N) matrix product (measured crossover on 2 cores).
+_MATMUL_MIN_BATCH = 32
+
+
+def vmap_specialised(plain, batched):
+    """A per-sequence kernel ``plain(*arrays)`` that calls ``batched(axis_size, in_batched, *arrays)``
+    under ``jax.vmap`` (which must return every output with a leading batch axis) and has ``plain``'s
+    reverse-mode derivatives."""
+    cv = custom_vmap(plain)
+
+    @cv.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        out = batched(axis_size, list(in_batched), *args)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    # Reverse mode keeps the inputs and differentiates the per-sequence code in the backward pass
+    # (its forward recomputed there). ``jax.vjp``'s own residuals cannot be kept instead: under a
+    # batched ``jit`` JAX does not move them to the batch rule's output axes.
+    @jax.custom_vjp
+    def kernel(*args):
+        return cv(*args)
+
+    kernel.defvjp(lambda *args: (cv(*args), args), lambda args, ct: jax.vjp(plain, *args)[1](ct))
+    return kernel
+
+
+def _bcast(v, batched: bool, n: int):
+    v = jnp.asarray(v)
+    return v if batched else jnp.broadcast_to(v, (n,) + v.shape)
+
+
+def _rows_times(a, a_batched: bool, n: int, transpose: bool):
+    """``u (Q, N) -> (A^T u)`` (``transpose``) or ``(A u)``, per column, for a shared ``a (Q, Q)`` or a
+    per-sequence ``a (N, Q, Q)``."""
+    q = a.shape[-1]
+    if a_batched:
+        at = jnp.transpose(a, (2, 1, 0) if transpose else (1, 2, 0))   # (Q_out, Q_in, N)
+        return lambda u: sum(at[:, i] * u[i][None] for i in range(q))
+    m = a.T if transpose else a                                           # out = m @ u
+    if n >= _MATMUL_MIN_BATCH:
+        return lambda u: m @ u
+    return lambda u: sum(m[:, i][:, None] * u[i][None] for i in range(q))
+
+
+# --------------------------------------------------------------------------- forward filter
+
+def _forward_plain(a, phi0, lik, m):
+    """Scaled forward recursion (supplement eq. 10) on one sequence.
+
+    ``a (Q, Q)``, ``phi0 (Q,)``, ``lik (T, Q)`` max-shifted likelihoods, ``m (T,)`` bool. Returns
+    ``(phis (T, Q), alphas (T, Q), cs (T,), phi_last (Q,))`` with ``cs = 1`` at padded frames.
+    """
+
+    def step(phi, inp):
+        f, valid = inp
+        u = phi * f
+        # c >= the likelihood-ratio floor (phi sums to 1), so 1/c is finite. Normalising after the
+        # product, (u A) / c, lets XLA fuse the division into the masking: fewer kernels per step.
+        c = jnp.sum(u)
+        inv = 1.0 / c
+        alpha = jnp.where(valid, u * inv, phi)
+        phi_next = jnp.where(valid, (u @ a) * inv, phi)
+        return phi_next, (phi, alpha, jnp.where(valid, c, 1.0))
+
+    phi_last, (phis, alphas, cs) = lax.scan(step, phi0, (lik, m))
+    return phis, alphas, cs, phi_last
+
+
+def _forward_batched(n, in_b, a, phi0, lik, m):
+    a_b, phi0_b, lik_b, m_b = in_b
+    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
+    m_t = _bcast(m, m_b, n).T                                          # (T, N)
+    phi0_t = _bcast(phi0, phi0_b, n).T                                 # (Q, N)
+    trans = _rows_times(a, a_b, n, transpose=True)
+
+    def step(phi, inp):
+        f, valid = inp
+        u = phi * f
+        c = jnp.sum(u, axis=0)
+        inv = 1.0 / c
+        alpha = jnp.where(valid, u * inv, phi)
+        phi_next = jnp.where(valid, trans(u) * inv, phi)
+        return phi_next, (phi, alpha, jnp.where(valid, c, 1.0))
+
+    phi_last, (phis, alphas, cs) = lax.scan(step, phi0_t, (lik_t, m_t))
+    back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
+    return back(phis), back(alphas), cs.T, phi_last.T
+
+
+forward_kernel = vmap_specialised(_forward_plain, _forward_batched)
+
+
+# --------------------------------------------------------------------------- backward pass
+
+def _backward_plain(a, lik, alphas, m):
+    """Scaled backward messages (see :func:`posehmm.hmm.inference._backward`) of one sequence.
+
+    Returns ``(betas (T, Q), r_next (T-1, Q))``; ``betas[-1] = 1``, both clipped at sqrt(max float)."""
+    q = lik.shape[-1]
+    big = float(np.sqrt(np.finfo(lik.dtype).max))
+
+    def step(beta_next, inp):
+        f_next, alpha, valid_next = inp
+        w = f_next * beta_next
+        b = a @ w
+        z = jnp.dot(alpha, b)
+        inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)    # one scalar division per step
+        r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
+        beta = jnp.where(valid_next, jnp.minimum(b * inv, big), jnp.ones_like(beta_next))
+        return beta, (beta, r_next)
+
+    ones = jnp.ones((q,), lik.dtype)
+    _, (betas, r_next) = lax.scan(step, ones, (lik[1:], alphas[:-1], m[1:]), reverse=True)
+    return jnp.concatenate([betas, ones[None]], axis=0), r_next
+
+
+def _backward_batched(n, in_b, a, lik, alphas, m):
+    a_b, lik_b, al_b, m_b = in_b
+    q = lik.shape[-1]
+    dtype = lik.dtype
+    big = float(np.sqrt(np.finfo(dtype).max))
+    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))[1:]         # (T-1, Q, N)
+    al_t = jnp.transpose(_bcast(alphas, al_b, n), (1, 2, 0))[:-1]
+    m_t = _bcast(m, m_b, n).T[1:]
+    trans = _rows_times(a, a_b, n, transpose=False)
+
+    def step(beta_next, inp):
+        f_next, alpha, valid_next = inp
+        w = f_next * beta_next
+        b = trans(w)
+        z = jnp.sum(alpha * b, axis=0)
+        inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)
+        r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
+        beta = jnp.where(valid_next, jnp.minimum(b * inv, big), 1.0)
+        return beta, (beta, r_next)
+
+    ones = jnp.ones((q, n), dtype)
+    _, (betas, r_next) = lax.scan(step, ones, (lik_t, al_t, m_t), reverse=True)
+    betas = jnp.concatenate([betas, ones[None]], axis=0)
+    back = lambda v: jnp.transpose(v, (2, 0, 1))
+    return back(betas), back(r_next)
+
+
+backward_kernel = vmap_specialised(_backward_plain, _backward_batched)
+
+
+# --------------------------------------------------------------------------- Viterbi
+
+def _viterbi_plain(log_a, delta0, ll, m):
+    """Max-product recursion and traceback of one sequence: ``log_a (Q, Q)``, ``delta0 (Q,)``,
+    ``ll (T, Q)`` emission log-likelihoods, ``m (T,)``. Returns ``(path (T,) int32, log_prob)``."""
+    q = ll.shape[-1]
+    idx = jnp.arange(q, dtype=jnp.int32)
+
+    def step(delta, inp):
+        l_t, valid = inp
+        # max / argmax over the "from" state of delta[i] + log A[i, :], written as a chain of
+        # elementwise maxima over rows: XLA vectorises it along the "to" axis, whereas a (variadic)
+        # argmax reduction inside the scan was ~7x slower at Q = 40. Strict ">" keeps the first
+        # maximiser, like argmax.
+        best = delta[0] + log_a[0]
+        back = jnp.zeros((q,), jnp.int32)
+        for i in range(1, q):
+            cand = delta[i] + log_a[i]
+            better = cand > best
+            best = jnp.where(better, cand, best)
+            back = jnp.where(better, jnp.int32(i), back)
+        return jnp.where(valid, best + l_t, delta), jnp.where(valid, back, idx)
+
+    delta_last, backs = lax.scan(step, delta0, (ll[1:], m[1:]))
+    last = jnp.argmax(delta_last).astype(jnp.int32)
+
+    def trace(state, back):
+        prev = back[state]
+        return prev, prev
+
+    _, prevs = lax.scan(trace, last, backs, reverse=True)
+    return jnp.concatenate([prevs, last[None]]), delta_last[last]
+
+
+def _viterbi_batched(n, in_b, log_a, delta0, ll, m):
+    la_b, d0_b, ll_b, m_b = in_b
+    q = ll.shape[-1]
+    ll_t = jnp.transpose(_bcast(ll, ll_b, n), (1, 2, 0))[1:]            # (T-1, Q, N)
+    m_t = _bcast(m, m_b, n).T[1:]
+    delta0_t = _bcast(delta0, d0_b, n).T                               # (Q, N)
+    # row i of log A as a (Q_to, 1) column (shared) or (Q_to, N) block (per sequence)
+    rows = jnp.transpose(log_a, (1, 2, 0)) if la_b else log_a[:, :, None]
+    idx = jnp.broadcast_to(jnp.arange(q, dtype=jnp.int32)[:, None], (q, n))
+
+    def step(delta, inp):
+        l_t, valid = inp
+        best = delta[0][None] + rows[0]
+        back = jnp.zeros((q, n), jnp.int32)
+        for i in range(1, q):
+            cand = delta[i][None] + rows[i]
+            better = cand > best
+            best = jnp.where(better, cand, best)
+            back = jnp.where(better, jnp.int32(i), back)
+        return jnp.where(valid[None], best + l_t, delta), jnp.where(valid[None], back, idx)
+
+    delta_last, backs = lax.scan(step, delta0_t, (ll_t, m_t))           # backs (T-1, Q, N)
+    last = jnp.argmax(delta_last, axis=0).astype(jnp.int32)            # (N,)
+
+    def trace(state, back):
+        prev = jnp.take_along_axis(back, state[None], axis=0)[0]
+        return prev, prev
+
+    _, prevs = lax.scan(trace, last, backs, reverse=True)               # (T-1, N)
+    path = jnp.concatenate([prevs, last[None]], axis=0).T               # (N, T)
+    return path, jnp.take_along_axis(delta_last, last[None], axis=0)[0]
+
+
+viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)
