@@ -26,7 +26,7 @@ from jax import lax
 
 from .errors import InvalidValueError
 from .hmm.emissions import _features
-from .hmm.inference import _backward, _forward, _log_likelihood, _prepare
+from .hmm.inference import _log_likelihood, _prepare, _smooth
 from .hmm.params import HMMParams
 
 __all__ = ["METHODS", "loglik_grad", "softmax_logit_grad", "logit_grads"]
@@ -58,10 +58,7 @@ def _grad_fisher(params: HMMParams, x, mask, observed):
     features = _features(params, x, observed)
     centre, xo, xo2 = features
     lik, shift, m = _prepare(params, x, mask, observed, features)
-    _, alphas, _, _, _ = _forward(params, lik, shift, m, None)
-    gamma, r = _backward(params, lik, alphas, m)                   # (T, Q) each, zero on padding
-    g_pi = r[0]
-    g_a = alphas[:-1].T @ r[1:]                                    # (Q, Q)
+    _, _, gamma, g_pi, g_a = _smooth(params, lik, shift, m)        # gamma (T, Q) zero on padding
     mc = params.means if centre is None else params.means - centre
     prec = jnp.exp(-2.0 * params.log_sigma)
     if observed is None:

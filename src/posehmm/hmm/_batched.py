@@ -91,12 +91,8 @@ def _forward_plain(a, phi0, lik, m):
     return phis, alphas, cs, phi_last
 
 
-def _forward_batched(n, in_b, a, phi0, lik, m):
-    a_b, phi0_b, lik_b, m_b = in_b
-    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
-    m_t = _bcast(m, m_b, n).T                                          # (T, N)
-    phi0_t = _bcast(phi0, phi0_b, n).T                                 # (Q, N)
-    trans = _rows_times(a, a_b, n, transpose=True)
+def _forward_scan_t(trans, phi0_t, lik_t, m_t):
+    """The forward scan on ``(T, Q, N)`` arrays; ``trans(u)`` applies the transition to ``(Q, N)``."""
 
     def step(phi, inp):
         f, valid = inp
@@ -108,6 +104,15 @@ def _forward_batched(n, in_b, a, phi0, lik, m):
         return phi_next, (phi, alpha, jnp.where(valid, c, 1.0))
 
     phi_last, (phis, alphas, cs) = lax.scan(step, phi0_t, (lik_t, m_t))
+    return phis, alphas, cs, phi_last
+
+
+def _forward_batched(n, in_b, a, phi0, lik, m):
+    a_b, phi0_b, lik_b, m_b = in_b
+    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
+    m_t = _bcast(m, m_b, n).T                                          # (T, N)
+    phi0_t = _bcast(phi0, phi0_b, n).T                                 # (Q, N)
+    phis, alphas, cs, phi_last = _forward_scan_t(_rows_times(a, a_b, n, transpose=True), phi0_t, lik_t, m_t)
     back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
     return back(phis), back(alphas), cs.T, phi_last.T
 
@@ -115,12 +120,33 @@ def _forward_batched(n, in_b, a, phi0, lik, m):
 forward_kernel = vmap_specialised(_forward_plain, _forward_batched)
 
 
-# --------------------------------------------------------------------------- backward pass
+# --------------------------------------------------------------------------- smoother
 
-def _backward_plain(a, lik, alphas, m):
-    """Scaled backward messages (see :func:`posehmm.hmm.inference._backward`) of one sequence.
+def _safe_div(num, den):
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
 
-    Returns ``(betas (T, Q), r_next (T-1, Q))``; ``betas[-1] = 1``, both clipped at sqrt(max float)."""
+
+def _smoother_plain(a, pi, lik, m):
+    r"""Forward filter and the scaled backward pass of one sequence, with what the E-step and the
+    Fisher gradient need from them.
+
+    :math:`\hat\beta_t = A (\tilde f_{t+1} \odot \hat\beta_{t+1}) / z_t` with
+    :math:`z_t = \hat\alpha_t^\top A (\tilde f_{t+1} \odot \hat\beta_{t+1})` (which equals
+    :math:`\tilde c_{t+1}` in exact arithmetic, so :math:`\hat\alpha_t^\top\hat\beta_t = 1`).
+    Messages of states the filter gives (numerically) zero probability can still grow without bound
+    when a frame is very improbable; they (and ``r``) are clipped at :math:`\sqrt{\text{max float}}`,
+    which changes nothing they are multiplied by. With :math:`W_t = \tilde f_{t+1} \odot \hat\beta_{t+1}`:
+
+    * :math:`\gamma_t = \hat\alpha_t \odot \hat\beta_t / (\hat\alpha_t^\top \hat\beta_t)`;
+    * :math:`\xi_t(i, j) = \hat\alpha_t(i) A_{ij} r_{t+1}(j)` with :math:`r_{t+1} = W_t / z_t`;
+    * :math:`r_1 = \tilde f_1 \odot \hat\beta_1 / \pi^\top(\tilde f_1 \odot \hat\beta_1) = \gamma_1 / \pi`.
+
+    ``a (Q, Q)``, ``pi (Q,)``, ``lik (T, Q)`` max-shifted likelihoods, ``m (T,)``. Returns
+    ``(alphas (T, Q), cs (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))`` with
+    ``counts = sum_t alpha_t r_{t+1}^T`` (so the expected transition counts are ``A * counts``);
+    ``gamma`` is zero and ``cs`` one at padded frames.
+    """
+    _, alphas, cs, _ = _forward_plain(a, pi, lik, m)
     q = lik.shape[-1]
     big = float(np.sqrt(np.finfo(lik.dtype).max))
 
@@ -136,17 +162,23 @@ def _backward_plain(a, lik, alphas, m):
 
     ones = jnp.ones((q,), lik.dtype)
     _, (betas, r_next) = lax.scan(step, ones, (lik[1:], alphas[:-1], m[1:]), reverse=True)
-    return jnp.concatenate([betas, ones[None]], axis=0), r_next
+    betas = jnp.concatenate([betas, ones[None]], axis=0)
+    ab = alphas * betas
+    gamma = _safe_div(ab, jnp.sum(ab, axis=-1, keepdims=True)) * m.astype(lik.dtype)[:, None]
+    w0 = lik[0] * betas[0]
+    r1 = jnp.minimum(_safe_div(w0, jnp.dot(jnp.asarray(pi, lik.dtype), w0)), big)
+    return alphas, cs, gamma, r1, alphas[:-1].T @ r_next
 
 
-def _backward_batched(n, in_b, a, lik, alphas, m):
-    a_b, lik_b, al_b, m_b = in_b
+def _smoother_batched(n, in_b, a, pi, lik, m):
+    a_b, pi_b, lik_b, m_b = in_b
     q = lik.shape[-1]
     dtype = lik.dtype
     big = float(np.sqrt(np.finfo(dtype).max))
-    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))[1:]         # (T-1, Q, N)
-    al_t = jnp.transpose(_bcast(alphas, al_b, n), (1, 2, 0))[:-1]
-    m_t = _bcast(m, m_b, n).T[1:]
+    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
+    m_t = _bcast(m, m_b, n).T                                          # (T, N)
+    pi_t = _bcast(pi, pi_b, n).T                                       # (Q, N)
+    _, alphas, cs, _ = _forward_scan_t(_rows_times(a, a_b, n, transpose=True), pi_t, lik_t, m_t)
     trans = _rows_times(a, a_b, n, transpose=False)
 
     def step(beta_next, inp):
@@ -160,13 +192,18 @@ def _backward_batched(n, in_b, a, lik, alphas, m):
         return beta, (beta, r_next)
 
     ones = jnp.ones((q, n), dtype)
-    _, (betas, r_next) = lax.scan(step, ones, (lik_t, al_t, m_t), reverse=True)
+    _, (betas, r_next) = lax.scan(step, ones, (lik_t[1:], alphas[:-1], m_t[1:]), reverse=True)
     betas = jnp.concatenate([betas, ones[None]], axis=0)
-    back = lambda v: jnp.transpose(v, (2, 0, 1))
-    return back(betas), back(r_next)
+    ab = alphas * betas
+    gamma = _safe_div(ab, jnp.sum(ab, axis=1, keepdims=True)) * m_t.astype(dtype)[:, None]
+    w0 = lik_t[0] * betas[0]
+    r1 = jnp.minimum(_safe_div(w0, jnp.sum(pi_t.astype(dtype) * w0, axis=0)), big)
+    counts = jnp.einsum("tin,tjn->nij", alphas[:-1], r_next)
+    back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
+    return back(alphas), cs.T, back(gamma), r1.T, counts
 
 
-backward_kernel = vmap_specialised(_backward_plain, _backward_batched)
+smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 
 
 # --------------------------------------------------------------------------- Viterbi

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._batched import backward_kernel, forward_kernel
+from ._batched import forward_kernel, smoother_kernel
 from .emissions import _emission_ll
 from .params import HMMParams
 
@@ -90,42 +90,18 @@ def _log_likelihood(params, x, mask, observed):
     return _forward_filter(params, x, mask, observed, None).log_likelihood
 
 
-def _backward(params: HMMParams, lik, alphas, m):
-    r"""Scaled backward pass that cannot overflow.
-
-    :math:`\hat\beta_t = A (\tilde f_{t+1} \odot \hat\beta_{t+1}) / z_t` with
-    :math:`z_t = \hat\alpha_t^\top A (\tilde f_{t+1} \odot \hat\beta_{t+1})` (which equals
-    :math:`\tilde c_{t+1}` in exact arithmetic, so :math:`\hat\alpha_t^\top\hat\beta_t = 1`).
-    Messages of states the filter gives (numerically) zero probability can still grow without bound
-    when a frame is very improbable; they (and ``r``) are clipped at :math:`\sqrt{\text{max float}}`,
-    which changes nothing they are multiplied by. Then, with :math:`W_t = \tilde f_{t+1} \odot \hat\beta_{t+1}`:
-
-    * :math:`\gamma_t = \hat\alpha_t \odot \hat\beta_t / (\hat\alpha_t^\top \hat\beta_t)`;
-    * :math:`\xi_t(i, j) = \hat\alpha_t(i) A_{ij} r_{t+1}(j)` with :math:`r_{t+1} = W_t / z_t`;
-    * :math:`r_1 = \tilde f_1 \odot \hat\beta_1 / \pi^\top(\tilde f_1 \odot \hat\beta_1) = \gamma_1 / \pi`.
-
-    Returns ``(gamma (T, Q), r (T, Q))``, both zero at padded frames.
-    """
-    dtype = lik.dtype
-    big = float(np.sqrt(np.finfo(dtype).max))
-
-    def safe_div(num, den):
-        return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
-
-    betas, r_next = backward_kernel(params.transition_matrix, lik, alphas, m)
-    mf = m.astype(dtype)[:, None]
-    gamma = safe_div(alphas * betas, jnp.sum(alphas * betas, axis=-1, keepdims=True)) * mf
-    w0 = lik[0] * betas[0]
-    r0 = jnp.minimum(safe_div(w0, jnp.dot(jnp.asarray(params.initial_probs, dtype), w0)), big)
-    return gamma, jnp.concatenate([r0[None], r_next], axis=0)
+def _smooth(params: HMMParams, lik, shift, m):
+    """Forward-backward on max-shifted likelihoods (see :func:`posehmm.hmm._batched._smoother_plain`):
+    ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
+    alphas, cs, gamma, r1, counts = smoother_kernel(
+        params.transition_matrix, jnp.asarray(params.initial_probs, lik.dtype), lik, m)
+    return alphas, jnp.where(m, jnp.log(cs) + shift, 0.0), gamma, r1, counts
 
 
 def _posteriors(params, x, mask, observed, features=None):
     lik, shift, m = _prepare(params, x, mask, observed, features)
-    _, alphas, _, log_c, _ = _forward(params, lik, shift, m, None)
-    gamma, r = _backward(params, lik, alphas, m)
-    xi_sum = params.transition_matrix * (alphas[:-1].T @ r[1:])
-    return Posterior(jnp.sum(log_c), gamma, xi_sum, alphas, log_c)
+    alphas, log_c, gamma, _, counts = _smooth(params, lik, shift, m)
+    return Posterior(jnp.sum(log_c), gamma, params.transition_matrix * counts, alphas, log_c)
 
 
 _forward_filter_jit = jax.jit(_forward_filter)
