@@ -443,3 +443,43 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
         fd = (grad_of_total(up, x) - grad_of_total(dn, x)) / (2 * eps)
         np.testing.assert_allclose(float(np.asarray(gp[leaf_idx]).flat[1]), float(fd), rtol=1e-6, atol=1e-6)
     assert np.all(np.asarray(gx)[~mask] == 0.0)
+
+
+def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
+    """Large batches run the emission and the moments a block of sequences at a time (no (N, T, D)
+    temporary). With the block size shrunk to ~3 sequences, 7 sequences take 3 blocks, the last one
+    shifted back over the second: every vmapped kernel and the batch EM step must still equal the
+    per-sequence computation. (Shapes unique to this test, so no cached program skips the blocks.)"""
+    from posehmm.gradients import loglik_grad
+    from posehmm.hmm import _batched
+    from posehmm.learn.em import batch_e_step, em_step, m_step
+
+    q, d, t, n = 3, 5, 19, 7
+    params = _params(21, q, d)
+    rng = np.random.default_rng(21)
+    lengths = rng.integers(1, t + 1, n)
+    lengths[0] = t
+    x, mask = hmm.pad_batch([_data(30 + i, params, int(ln)) for i, ln in enumerate(lengths)])
+    x = jnp.asarray(x)
+    per_seq = t * d * 8
+    monkeypatch.setattr(_batched, "_BLOCK_BYTES", 3 * per_seq)
+    fns = {
+        "log_likelihood": hmm.log_likelihood,
+        "posteriors": hmm.posteriors,
+        "viterbi": hmm.viterbi,
+        "fisher": lambda p, xx, mm: loglik_grad(p, xx, mm, method="fisher"),
+    }
+    for name, fn in fns.items():
+        vm = jax.vmap(fn, in_axes=(None, 0, 0))
+        assert "dynamic_update_slice" in str(jax.make_jaxpr(vm)(params, x, mask)), name   # blocks taken
+        got = jax.jit(vm)(params, x, mask)
+        want = jax.lax.map(lambda a, f=fn: f(params, *a), (x, mask))
+        for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-12, atol=1e-12, err_msg=name)
+    centre = jnp.mean(x, axis=(0, 1))
+    new, ll = em_step(params, x, mask, centre, jnp.asarray(1e-3))
+    stats = jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), batch_e_step(params, x, mask, centre=centre))
+    want = m_step(stats, centre, 1e-3, params)
+    np.testing.assert_allclose(float(ll), float(stats.log_likelihood), rtol=1e-12)
+    for name, g, w in zip(hmm.HMMParams._fields, new, want):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12, err_msg=name)

@@ -25,8 +25,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from .errors import InvalidValueError
-from .hmm.emissions import _features
-from .hmm.inference import _log_likelihood, _prepare, _smooth
+from .hmm.emissions import _centre, moments_kernel
+from .hmm.inference import _emissions, _log_likelihood, _prepare, _smooth
 from .hmm.params import HMMParams
 
 __all__ = ["METHODS", "loglik_grad", "softmax_logit_grad", "logit_grads"]
@@ -53,20 +53,16 @@ def _grad_fisher(params: HMMParams, x, mask, observed):
     :math:`\\pi_i` or :math:`A_{ij}` is zero.
     """
     dtype = jnp.result_type(params.means)
-    # The emission's centred data and squares (the mean of the means as centre in float32, none in
-    # float64), computed once for the likelihoods and the emission part below.
-    features = _features(params, x, observed)
-    centre, xo, xo2 = features
-    lik, shift, m = _prepare(params, x, mask, observed, features)
-    _, _, gamma, g_pi, g_a = _smooth(params, lik, shift, m)        # gamma (T, Q) zero on padding
+    ll, m = _emissions(params, x, mask, observed)
+    _, _, gamma, g_pi, g_a = _smooth(params, ll, m)               # gamma (T, Q) zero on padding
+    centre = _centre(params.means)
     mc = params.means if centre is None else params.means - centre
     prec = jnp.exp(-2.0 * params.log_sigma)
     if observed is None:
         occ = jnp.sum(gamma, axis=0)[:, None]                      # (Q, 1)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)               # (Q, D)
-    s1 = gamma.T @ xo
-    s2 = gamma.T @ xo2
+    s1, s2 = moments_kernel(params.means, jnp.asarray(x, dtype), gamma, observed)  # about the centre
     # sum_t gamma (x - mu) and sum_t gamma (x - mu)^2 from the centred moments.
     d1 = s1 - occ * mc
     d2 = s2 - 2.0 * mc * s1 + occ * mc * mc

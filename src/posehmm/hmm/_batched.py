@@ -49,6 +49,48 @@ def vmap_specialised(plain, batched):
     return kernel
 
 
+# A batch whose batched inputs exceed twice this many bytes is processed in blocks of sequences of
+# about this size. XLA allocates each program's temporaries as one block, and glibc serves any
+# block above its mmap threshold (32 MiB) with a fresh mapping, every 4 KiB page of which faults on
+# first touch, on every call: an (N, T, D) temporary of a large batch cost as much in page faults
+# as its arithmetic (measured: faults per call = the compiled temp size).
+_BLOCK_BYTES = 4 << 20
+
+
+def vmap_in_blocks(fn, n: int, in_batched, *args):
+    """``jax.vmap(fn)`` over the ``n`` items of the batched ``args`` (arrays or ``None``; ``in_batched``
+    as a ``custom_vmap`` rule receives it), computed a block of items at a time when the batched inputs are large, so no
+    temporary of ``fn`` ever spans the whole batch. Every output gets a leading axis of size ``n``.
+
+    The last block is shifted back to end at ``n`` (it recomputes, and rewrites with the same
+    values, a few items of the previous block) so all blocks have one shape and no input is copied.
+    """
+    axes = [0 if (a is not None and ib) else None for a, ib in zip(args, in_batched)]
+    per_item = sum(a.size * a.dtype.itemsize for a, ax in zip(args, axes) if ax is not None) // max(n, 1)
+    block_bytes = _BLOCK_BYTES
+    batched_fn = lambda size: jax.vmap(fn, in_axes=axes, axis_size=size)
+    if n * per_item <= 2 * block_bytes:
+        return batched_fn(n)(*args)
+    bs = max(1, block_bytes // max(per_item, 1))
+    nb = -(-n // bs)
+
+    def take(start):
+        return [a if ax is None else lax.dynamic_slice_in_dim(a, start, bs, 0) for a, ax in zip(args, axes)]
+
+    def one_block(start):
+        return batched_fn(bs)(*take(start))
+
+    shapes = jax.eval_shape(one_block, 0)
+    init = jax.tree_util.tree_map(lambda sd: jnp.zeros((n,) + sd.shape[1:], sd.dtype), shapes)
+
+    def body(i, out):
+        start = jnp.minimum(i * bs, n - bs)
+        res = one_block(start)
+        return jax.tree_util.tree_map(lambda o, r: lax.dynamic_update_slice_in_dim(o, r, start, 0), out, res)
+
+    return lax.fori_loop(0, nb, body, init)
+
+
 def _bcast(v, batched: bool, n: int):
     v = jnp.asarray(v)
     return v if batched else jnp.broadcast_to(v, (n,) + v.shape)
@@ -69,12 +111,25 @@ def _rows_times(a, a_batched: bool, n: int, transpose: bool):
 
 # --------------------------------------------------------------------------- forward filter
 
-def _forward_plain(a, phi0, lik, m):
+def lik_ratios(ll, axis: int = -1):
+    """``(lik, shift)``: emission likelihoods divided by their per-frame maximum ``exp(shift)``.
+
+    Likelihood ratios to the best state are floored just above the smallest normal number, so
+    c_t = sum_i phi_t(i) f_i never underflows to 0 even when every state the chain can reach has
+    a likelihood e^-700 (float64; e^-79 in float32) times smaller than an unreachable one.
+    """
+    shift = jnp.max(ll, axis=axis, keepdims=True)
+    floor = float(np.log(np.finfo(ll.dtype).tiny)) + 8.0
+    return jnp.exp(jnp.maximum(ll - shift, floor)), jnp.squeeze(shift, axis)
+
+
+def _forward_plain(a, phi0, ll, m):
     """Scaled forward recursion (supplement eq. 10) on one sequence.
 
-    ``a (Q, Q)``, ``phi0 (Q,)``, ``lik (T, Q)`` max-shifted likelihoods, ``m (T,)`` bool. Returns
-    ``(phis (T, Q), alphas (T, Q), cs (T,), phi_last (Q,))`` with ``cs = 1`` at padded frames.
+    ``a (Q, Q)``, ``phi0 (Q,)``, ``ll (T, Q)`` emission log-likelihoods, ``m (T,)`` bool. Returns
+    ``(phis (T, Q), alphas (T, Q), log_c (T,), phi_last (Q,))`` with ``log_c = 0`` at padded frames.
     """
+    lik, shift = lik_ratios(ll)
 
     def step(phi, inp):
         f, valid = inp
@@ -88,11 +143,14 @@ def _forward_plain(a, phi0, lik, m):
         return phi_next, (phi, alpha, jnp.where(valid, c, 1.0))
 
     phi_last, (phis, alphas, cs) = lax.scan(step, phi0, (lik, m))
-    return phis, alphas, cs, phi_last
+    return phis, alphas, jnp.where(m, jnp.log(cs) + shift, 0.0), phi_last
 
 
-def _forward_scan_t(trans, phi0_t, lik_t, m_t):
-    """The forward scan on ``(T, Q, N)`` arrays; ``trans(u)`` applies the transition to ``(Q, N)``."""
+def _forward_scan_t(trans, phi0_t, ll, m_t):
+    """The forward scan in the batch layout: ``ll (N, T, Q)``, ``phi0_t (Q, N)``, ``m_t (T, N)``; ``trans(u)`` applies the transition to
+    ``(Q, N)``. Returns ``(phis, alphas, lik_t)`` in ``(T, Q, N)``, ``log_c (T, N)`` and ``phi_last``."""
+    lik, shift = lik_ratios(ll)            # in the (N, T, Q) layout: a contiguous max over Q
+    lik_t, shift = jnp.transpose(lik, (1, 2, 0)), shift.T              # (T, Q, N), (T, N)
 
     def step(phi, inp):
         f, valid = inp
@@ -104,17 +162,17 @@ def _forward_scan_t(trans, phi0_t, lik_t, m_t):
         return phi_next, (phi, alpha, jnp.where(valid, c, 1.0))
 
     phi_last, (phis, alphas, cs) = lax.scan(step, phi0_t, (lik_t, m_t))
-    return phis, alphas, cs, phi_last
+    return phis, alphas, lik_t, jnp.where(m_t, jnp.log(cs) + shift, 0.0), phi_last
 
 
-def _forward_batched(n, in_b, a, phi0, lik, m):
-    a_b, phi0_b, lik_b, m_b = in_b
-    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
+def _forward_batched(n, in_b, a, phi0, ll, m):
+    a_b, phi0_b, ll_b, m_b = in_b
     m_t = _bcast(m, m_b, n).T                                          # (T, N)
     phi0_t = _bcast(phi0, phi0_b, n).T                                 # (Q, N)
-    phis, alphas, cs, phi_last = _forward_scan_t(_rows_times(a, a_b, n, transpose=True), phi0_t, lik_t, m_t)
+    phis, alphas, _, log_c, phi_last = _forward_scan_t(
+        _rows_times(a, a_b, n, transpose=True), phi0_t, _bcast(ll, ll_b, n), m_t)
     back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
-    return back(phis), back(alphas), cs.T, phi_last.T
+    return back(phis), back(alphas), log_c.T, phi_last.T
 
 
 forward_kernel = vmap_specialised(_forward_plain, _forward_batched)
@@ -126,7 +184,7 @@ def _safe_div(num, den):
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
 
 
-def _smoother_plain(a, pi, lik, m):
+def _smoother_plain(a, pi, ll, m):
     r"""Forward filter and the scaled backward pass of one sequence, with what the E-step and the
     Fisher gradient need from them.
 
@@ -141,66 +199,76 @@ def _smoother_plain(a, pi, lik, m):
     * :math:`\xi_t(i, j) = \hat\alpha_t(i) A_{ij} r_{t+1}(j)` with :math:`r_{t+1} = W_t / z_t`;
     * :math:`r_1 = \tilde f_1 \odot \hat\beta_1 / \pi^\top(\tilde f_1 \odot \hat\beta_1) = \gamma_1 / \pi`.
 
-    ``a (Q, Q)``, ``pi (Q,)``, ``lik (T, Q)`` max-shifted likelihoods, ``m (T,)``. Returns
-    ``(alphas (T, Q), cs (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))`` with
+    ``a (Q, Q)``, ``pi (Q,)``, ``ll (T, Q)`` emission log-likelihoods, ``m (T,)``. Returns
+    ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))`` with
     ``counts = sum_t alpha_t r_{t+1}^T`` (so the expected transition counts are ``A * counts``);
-    ``gamma`` is zero and ``cs`` one at padded frames.
+    ``gamma`` and ``log_c`` are zero at padded frames.
     """
-    _, alphas, cs, _ = _forward_plain(a, pi, lik, m)
+    _, alphas, log_c, _ = _forward_plain(a, pi, ll, m)
+    lik, _ = lik_ratios(ll)                 # recomputed (elementwise) rather than kept from the filter
+    dtype = lik.dtype
     q = lik.shape[-1]
-    big = float(np.sqrt(np.finfo(lik.dtype).max))
+    big = float(np.sqrt(np.finfo(dtype).max))
+
+    def gamma_of(alpha, beta, valid):
+        ab = alpha * beta
+        return _safe_div(ab, jnp.sum(ab)) * valid.astype(dtype)
 
     def step(beta_next, inp):
-        f_next, alpha, valid_next = inp
+        f_next, alpha, valid, valid_next = inp
         w = f_next * beta_next
         b = a @ w
         z = jnp.dot(alpha, b)
         inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)    # one scalar division per step
         r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
         beta = jnp.where(valid_next, jnp.minimum(b * inv, big), jnp.ones_like(beta_next))
-        return beta, (beta, r_next)
+        return beta, (gamma_of(alpha, beta, valid), r_next)
 
-    ones = jnp.ones((q,), lik.dtype)
-    _, (betas, r_next) = lax.scan(step, ones, (lik[1:], alphas[:-1], m[1:]), reverse=True)
-    betas = jnp.concatenate([betas, ones[None]], axis=0)
-    ab = alphas * betas
-    gamma = _safe_div(ab, jnp.sum(ab, axis=-1, keepdims=True)) * m.astype(lik.dtype)[:, None]
-    w0 = lik[0] * betas[0]
-    r1 = jnp.minimum(_safe_div(w0, jnp.dot(jnp.asarray(pi, lik.dtype), w0)), big)
-    return alphas, cs, gamma, r1, alphas[:-1].T @ r_next
+    ones = jnp.ones((q,), dtype)
+    beta1, (gammas, r_next) = lax.scan(step, ones, (lik[1:], alphas[:-1], m[:-1], m[1:]), reverse=True)
+    gamma = jnp.concatenate([gammas, gamma_of(alphas[-1], ones, m[-1])[None]], axis=0)
+    w0 = lik[0] * beta1
+    r1 = jnp.minimum(_safe_div(w0, jnp.dot(jnp.asarray(pi, dtype), w0)), big)
+    return alphas, log_c, gamma, r1, alphas[:-1].T @ r_next
 
 
-def _smoother_batched(n, in_b, a, pi, lik, m):
-    a_b, pi_b, lik_b, m_b = in_b
-    q = lik.shape[-1]
-    dtype = lik.dtype
+def _smoother_batched(n, in_b, a, pi, ll, m):
+    a_b, pi_b, ll_b, m_b = in_b
+    q = ll.shape[-1]
+    dtype = ll.dtype
     big = float(np.sqrt(np.finfo(dtype).max))
-    lik_t = jnp.transpose(_bcast(lik, lik_b, n), (1, 2, 0))             # (T, Q, N)
     m_t = _bcast(m, m_b, n).T                                          # (T, N)
     pi_t = _bcast(pi, pi_b, n).T                                       # (Q, N)
-    _, alphas, cs, _ = _forward_scan_t(_rows_times(a, a_b, n, transpose=True), pi_t, lik_t, m_t)
+    _, alphas, lik_t, log_c, _ = _forward_scan_t(
+        _rows_times(a, a_b, n, transpose=True), pi_t, _bcast(ll, ll_b, n), m_t)
     trans = _rows_times(a, a_b, n, transpose=False)
 
-    def step(beta_next, inp):
-        f_next, alpha, valid_next = inp
+    def gamma_of(alpha, beta, valid):
+        ab = alpha * beta
+        return _safe_div(ab, jnp.sum(ab, axis=0)) * valid.astype(dtype)
+
+    t_len = ll.shape[-2]
+
+    # Over all T frames, indexing the (T, Q, N) arrays in place: scanning over lik_t[1:] and
+    # alphas[:-1] would copy both, and concatenating the last frame's gamma a third array.
+    def step(beta_next, t):
+        tn = jnp.minimum(t + 1, t_len - 1)
+        f_next, alpha, valid = lik_t[tn], alphas[t], m_t[t]
+        valid_next = m_t[tn] & (t + 1 < t_len)
         w = f_next * beta_next
         b = trans(w)
         z = jnp.sum(alpha * b, axis=0)
         inv = jnp.where(z > 0, 1.0 / jnp.where(z > 0, z, 1.0), 0.0)
         r_next = jnp.where(valid_next, jnp.minimum(w * inv, big), 0.0)
         beta = jnp.where(valid_next, jnp.minimum(b * inv, big), 1.0)
-        return beta, (beta, r_next)
+        return beta, (gamma_of(alpha, beta, valid), r_next)
 
-    ones = jnp.ones((q, n), dtype)
-    _, (betas, r_next) = lax.scan(step, ones, (lik_t[1:], alphas[:-1], m_t[1:]), reverse=True)
-    betas = jnp.concatenate([betas, ones[None]], axis=0)
-    ab = alphas * betas
-    gamma = _safe_div(ab, jnp.sum(ab, axis=1, keepdims=True)) * m_t.astype(dtype)[:, None]
-    w0 = lik_t[0] * betas[0]
+    beta1, (gamma, r_next) = lax.scan(step, jnp.ones((q, n), dtype), jnp.arange(t_len), reverse=True)
+    w0 = lik_t[0] * beta1
     r1 = jnp.minimum(_safe_div(w0, jnp.sum(pi_t.astype(dtype) * w0, axis=0)), big)
-    counts = jnp.einsum("tin,tjn->nij", alphas[:-1], r_next)
+    counts = jnp.einsum("tin,tjn->nij", alphas, r_next)           # r_next = 0 at the last frame
     back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
-    return back(alphas), cs.T, back(gamma), r1.T, counts
+    return back(alphas), log_c.T, back(gamma), r1.T, counts
 
 
 smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)

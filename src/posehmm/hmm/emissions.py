@@ -7,12 +7,13 @@ import math
 import jax
 import jax.numpy as jnp
 
+from ._batched import vmap_in_blocks, vmap_specialised
 from .params import HMMParams
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-def _centre(params: HMMParams):
+def _centre(means):
     """The point data and means are centred on before squaring: the mean of the means in float32,
     ``None`` (no centring) in float64.
 
@@ -21,41 +22,58 @@ def _centre(params: HMMParams):
     ~1e-10 absolute accuracy even at offsets of 1e3, so the (T, D) centred copy, whose fresh memory
     costs as much as the matrix product, is skipped.
     """
-    if jnp.finfo(jnp.result_type(params.means)).eps > 1e-10:
-        return jnp.mean(params.means, axis=0)
+    if jnp.finfo(jnp.result_type(means)).eps > 1e-10:
+        return jnp.mean(means, axis=0)
     return None
 
 
-def _features(params: HMMParams, x, observed=None):
-    """``(centre, xo, xo2)``: the centred data (``(T, D)``, zeroed where unobserved) and its square.
-
-    The E-step statistics and the Fisher gradient compute these once and pass them to the emission,
-    so a program holds no second centred copy of the data (each ``(T, D)`` temporary is a fresh,
-    page-faulted allocation on every call once it exceeds malloc's mmap threshold, 32 MiB).
-    """
-    dtype = jnp.result_type(params.means)
+def _features(means, x, observed=None):
+    """``(centre, xo, xo2)``: the centre (see :func:`_centre`), the centred data (``(T, D)``, zeroed
+    where unobserved) and its square."""
+    dtype = jnp.result_type(means)
     x = jnp.asarray(x, dtype)
-    centre = _centre(params)
+    centre = _centre(means)
     xc = x if centre is None else x - centre
     if observed is None:
-        xo, xo2 = xc, xc * xc
-    else:
-        xo = xc * jnp.asarray(observed, dtype)
-        xo2 = xo * xc
-    return centre, xo, xo2
+        return centre, xc, xc * xc
+    xo = xc * jnp.asarray(observed, dtype)
+    return centre, xo, xo * xc
 
 
-def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None, features=None) -> jax.Array:
-    dtype = jnp.result_type(params.means)
-    centre, xo, xo2 = _features(params, x, observed) if features is None else features
-    means = params.means if centre is None else params.means - centre
-    log_sigma = params.log_sigma
+def _emission_plain(means, log_sigma, x, observed):
+    """``(T, Q)`` log densities of one sequence (see :func:`emission_log_likelihoods`)."""
+    dtype = jnp.result_type(means)
+    centre, xo, xo2 = _features(means, x, observed)
+    mc = means if centre is None else means - centre
     prec = jnp.exp(-2.0 * log_sigma)                                   # (Q, D)
-    const = means * means * prec + 2.0 * log_sigma + _LOG_2PI          # (Q, D)
+    const = mc * mc * prec + 2.0 * log_sigma + _LOG_2PI               # (Q, D)
     if observed is None:
-        return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * means * prec).T + jnp.sum(const, axis=-1))
+        return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * mc * prec).T + jnp.sum(const, axis=-1))
     o = jnp.asarray(observed, dtype)
-    return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * means * prec).T + o @ const.T)
+    return -0.5 * (xo2 @ prec.T + xo @ (-2.0 * mc * prec).T + o @ const.T)
+
+
+def _moments_plain(means, x, gamma, observed):
+    """Posterior-weighted moments of one sequence about ``_centre(means)``: ``(sum_t gamma_t o_t xc_t,
+    sum_t gamma_t o_t xc_t^2)``, both ``(Q, D)``, with ``gamma (T, Q)`` and ``xc = x - centre``."""
+    _, xo, xo2 = _features(means, x, observed)
+    return gamma.T @ xo, gamma.T @ xo2
+
+
+def _blocked(fn):
+    return lambda n, in_batched, *args: vmap_in_blocks(fn, n, in_batched, *args)
+
+
+# Under vmap both run a block of sequences at a time once the batch is large (no (N, T, D)
+# temporary; see hmm._batched._BLOCK_BYTES). The E-step and the Fisher gradient compute the centred
+# data twice, in the emission and in the moments: cheap, elementwise, and each within its block.
+_emission_kernel = vmap_specialised(_emission_plain, _blocked(_emission_plain))
+moments_kernel = vmap_specialised(_moments_plain, _blocked(_moments_plain))
+
+
+def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
+    dtype = jnp.result_type(params.means)
+    return _emission_kernel(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
 
 
 _emission_ll_jit = jax.jit(_emission_ll)

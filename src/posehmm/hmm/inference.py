@@ -16,9 +16,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ._batched import forward_kernel, smoother_kernel
+from ._batched import forward_kernel, lik_ratios, smoother_kernel
 from .emissions import _emission_ll
 from .params import HMMParams
 
@@ -60,29 +59,30 @@ class Posterior(NamedTuple):
     log_normalizers: jax.Array
 
 
-def _prepare(params: HMMParams, x, mask, observed, features=None):
-    ll = _emission_ll(params, x, observed, features)             # (T, Q)
-    t = ll.shape[0]
-    m = jnp.ones((t,), bool) if mask is None else jnp.asarray(mask, bool)
-    shift = jnp.max(ll, axis=-1)                                  # (T,)
-    # Likelihood ratios to the best state are floored just above the smallest normal number, so
-    # c_t = sum_i phi_t(i) f_i never underflows to 0 even when every state the chain can reach has
-    # a likelihood e^-700 (float64; e^-79 in float32) times smaller than an unreachable one.
-    floor = float(np.log(np.finfo(ll.dtype).tiny)) + 8.0
-    lik = jnp.exp(jnp.maximum(ll - shift[:, None], floor))        # (T, Q), max entry 1 per frame
+def _emissions(params: HMMParams, x, mask, observed):
+    """``(ll (T, Q), m (T,))``: emission log-likelihoods and the mask (all True if ``None``)."""
+    ll = _emission_ll(params, x, observed)
+    m = jnp.ones((ll.shape[0],), bool) if mask is None else jnp.asarray(mask, bool)
+    return ll, m
+
+
+def _prepare(params: HMMParams, x, mask, observed):
+    """``(lik (T, Q), shift (T,), m (T,))``: likelihoods over their per-frame maximum ``exp(shift)``
+    (see :func:`posehmm.hmm._batched.lik_ratios`)."""
+    ll, m = _emissions(params, x, mask, observed)
+    lik, shift = lik_ratios(ll)
     return lik, shift, m
 
 
-def _forward(params: HMMParams, lik, shift, m, initial_predicted):
+def _forward(params: HMMParams, ll, m, initial_predicted):
+    """``(phis, alphas, log_c, phi_last)`` of the scaled forward recursion on log-likelihoods ``ll``."""
     phi0 = params.initial_probs if initial_predicted is None else initial_predicted
-    phis, alphas, cs, phi_last = forward_kernel(params.transition_matrix, jnp.asarray(phi0, lik.dtype), lik, m)
-    log_c = jnp.where(m, jnp.log(cs) + shift, 0.0)
-    return phis, alphas, cs, log_c, phi_last
+    return forward_kernel(params.transition_matrix, jnp.asarray(phi0, ll.dtype), ll, m)
 
 
 def _forward_filter(params, x, mask, observed, initial_predicted):
-    lik, shift, m = _prepare(params, x, mask, observed)
-    phis, alphas, _, log_c, phi_last = _forward(params, lik, shift, m, initial_predicted)
+    ll, m = _emissions(params, x, mask, observed)
+    phis, alphas, log_c, phi_last = _forward(params, ll, m, initial_predicted)
     return Filtered(jnp.sum(log_c), phis, alphas, log_c, phi_last)
 
 
@@ -90,17 +90,15 @@ def _log_likelihood(params, x, mask, observed):
     return _forward_filter(params, x, mask, observed, None).log_likelihood
 
 
-def _smooth(params: HMMParams, lik, shift, m):
-    """Forward-backward on max-shifted likelihoods (see :func:`posehmm.hmm._batched._smoother_plain`):
+def _smooth(params: HMMParams, ll, m):
+    """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm._batched._smoother_plain`):
     ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
-    alphas, cs, gamma, r1, counts = smoother_kernel(
-        params.transition_matrix, jnp.asarray(params.initial_probs, lik.dtype), lik, m)
-    return alphas, jnp.where(m, jnp.log(cs) + shift, 0.0), gamma, r1, counts
+    return smoother_kernel(params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
 
 
-def _posteriors(params, x, mask, observed, features=None):
-    lik, shift, m = _prepare(params, x, mask, observed, features)
-    alphas, log_c, gamma, _, counts = _smooth(params, lik, shift, m)
+def _posteriors(params, x, mask, observed):
+    ll, m = _emissions(params, x, mask, observed)
+    alphas, log_c, gamma, _, counts = _smooth(params, ll, m)
     return Posterior(jnp.sum(log_c), gamma, params.transition_matrix * counts, alphas, log_c)
 
 

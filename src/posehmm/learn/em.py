@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm.emissions import _features
+from ..hmm import _batched
+from ..hmm.emissions import _centre, _moments_plain, moments_kernel
 from ..hmm.inference import _posteriors
 from ..hmm.params import HMMParams
 
@@ -45,17 +46,16 @@ class SufficientStats(NamedTuple):
 def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> SufficientStats:
     """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``."""
     dtype = jnp.result_type(params.means)
-    # Moments about the emission's own centre (the posteriors' emission reuses these centred data
-    # and squares), then shifted exactly to the requested centre.
-    features = _features(params, x, observed)
-    c_e, xo, xo2 = features
-    post = _posteriors(params, x, mask, observed, features)
+    x = jnp.asarray(x, dtype)
+    post = _posteriors(params, x, mask, observed)
     gamma = post.smoothed_probs
     if observed is None:
         occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], params.means.shape)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)
-    sx, sxx = _shift_moments(c_e, centre, occ, gamma.T @ xo, gamma.T @ xo2)
+    # Moments about the emission's own centre, then shifted exactly to the requested one.
+    s1, s2 = moments_kernel(params.means, x, gamma, observed)
+    sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
     return SufficientStats(post.log_likelihood, gamma[0], post.transition_counts, occ, sx, sxx)
 
 
@@ -96,18 +96,39 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
     return HMMParams(pi, a, means, 0.5 * jnp.log(var))
 
 
+def _flat_moments(means, x, gamma):
+    """``(gamma^T xc, gamma^T xc^2)`` summed over a batch ``x (N, T, D)``, ``gamma (N, T, Q)`` as two flat
+    ``(Q, N*T) @ (N*T, D)`` products (twice as fast as N per-sequence ones on config B, measured)."""
+    d, q = x.shape[-1], gamma.shape[-1]
+    return _moments_plain(means, x.reshape(-1, d), gamma.reshape(-1, q), None)
+
+
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
-    # Posteriors per sequence; the emission moments summed over the batch as two (Q, N*T) @ (N*T, D)
-    # products rather than N per-sequence ones (the moments twice as fast on config B, measured).
     x = jnp.asarray(x, jnp.result_type(params.means))
-    features = _features(params, x)                              # centre (D,) or None; (N, T, D) twice
-    c_e, xo, xo2 = features
-    post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None, (None, 0, 0)))(params, x, mask, None, features)
+    n = x.shape[0]
+    post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None))(params, x, mask, None)
     q, d = params.means.shape
-    gamma = post.smoothed_probs.reshape(-1, q)                   # (N*T, Q), zero at padded frames
-    occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], (q, d))
-    sx, sxx = _shift_moments(c_e, centre, occ, gamma.T @ xo.reshape(-1, d), gamma.T @ xo2.reshape(-1, d))
-    total = SufficientStats(jnp.sum(post.log_likelihood), jnp.sum(post.smoothed_probs[:, 0], axis=0),
+    gamma = post.smoothed_probs                                   # (N, T, Q), zero at padded frames
+    occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
+    # The moments a block of sequences at a time when the batch is large (no (N, T, D) temporary):
+    # per-block flat sums, then summed over the blocks.
+    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
+        s1, s2 = _flat_moments(params.means, x, gamma)
+    else:
+        bs = max(1, _batched._BLOCK_BYTES // (x.size // n * x.dtype.itemsize))
+
+        def block(i, acc):
+            # the last block ends at n; its sequences already summed get weight 0
+            start = jnp.minimum(i * bs, n - bs)
+            fresh = (start + jnp.arange(bs)) >= i * bs
+            gb = jax.lax.dynamic_slice_in_dim(gamma, start, bs, 0) * fresh.astype(gamma.dtype)[:, None, None]
+            sb = _flat_moments(params.means, jax.lax.dynamic_slice_in_dim(x, start, bs, 0), gb)
+            return acc[0] + sb[0], acc[1] + sb[1]
+
+        zero = jnp.zeros((q, d), x.dtype)
+        s1, s2 = jax.lax.fori_loop(0, -(-n // bs), block, (zero, zero))
+    sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
+    total = SufficientStats(jnp.sum(post.log_likelihood), jnp.sum(gamma[:, 0], axis=0),
                             jnp.sum(post.transition_counts, axis=0), occ, sx, sxx)
     return m_step(total, centre, min_variance, params), total.log_likelihood
 
