@@ -275,19 +275,96 @@ smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 
 
 # --------------------------------------------------------------------------- Viterbi
+#
+# Two forms, chosen by the number of states. With back-pointers (Q < 24), each step takes, per
+# "to" state and "from" state, an add, a compare and two selects, and the traceback is one lookup
+# per step. With Q >= 24 the max-product pass keeps the messages delta_t instead: one add and one
+# max per pair of states, and the traceback recomputes the one back-pointer it follows,
+# argmax_i delta_t(i) + log A[i, s_{t+1}], from the same stored values with the same operations,
+# so it picks exactly the maximiser the recursion maximised over (the first one on ties, like
+# argmax). Both passes are chains of
+# elementwise operations over rows, which XLA vectorises; a (variadic) argmax reduction inside the
+# scan was ~7x slower at Q = 40.
 
-def _viterbi_plain(log_a, delta0, ll, m):
-    """Max-product recursion and traceback of one sequence: ``log_a (Q, Q)``, ``delta0 (Q,)``,
-    ``ll (T, Q)`` emission log-likelihoods, ``m (T,)``. Returns ``(path (T,) int32, log_prob)``."""
+# Measured, float32, batch rule, ms: Q = 10 (N = 64, T = 256) back-pointers 0.8, recompute 1.6;
+# Q = 20 (N = 8, T = 2048) 2.0 and 1.8; Q = 40 (N = 64, T = 256) 7.9 and 6.4.
+_VITERBI_RECOMPUTE_MIN_STATES = 24
+
+
+def _first_argmax_rows(vals):
+    """``(max, first argmax)`` over axis 0 of ``vals (Q, ...)`` as a chain of elementwise operations."""
+    best = vals[0]
+    arg = jnp.zeros(best.shape, jnp.int32)
+    for i in range(1, vals.shape[0]):
+        better = vals[i] > best
+        best = jnp.where(better, vals[i], best)
+        arg = jnp.where(better, jnp.int32(i), arg)
+    return best, arg
+
+
+def _max_rows(delta, rows):
+    """``max_i delta[i] + rows[i]`` (``rows[i]`` broadcasts against ``delta[i]``'s "to" axis)."""
+    best = delta[0] + rows[0]
+    for i in range(1, delta.shape[0]):
+        best = jnp.maximum(best, delta[i] + rows[i])
+    return best
+
+
+def _viterbi_recompute_plain(log_a, log_pi, ll, m):
+    delta0 = log_pi + ll[0]
+
+    def step(delta, inp):
+        l_t, valid = inp
+        return jnp.where(valid, _max_rows(delta, log_a) + l_t, delta), delta
+
+    delta_last, deltas = lax.scan(step, delta0, (ll[1:], m[1:]))          # deltas[t] = delta_t
+    last = jnp.argmax(delta_last).astype(jnp.int32)
+
+    def trace(state, inp):
+        delta, valid_next = inp
+        _, prev = _first_argmax_rows(delta + log_a[:, state])
+        prev = jnp.where(valid_next, prev, state)
+        return prev, prev
+
+    _, prevs = lax.scan(trace, last, (deltas, m[1:]), reverse=True)
+    return jnp.concatenate([prevs, last[None]]), delta_last[last]
+
+
+def _viterbi_recompute_batched(n, in_b, log_a, log_pi, ll, m):
+    la_b, lp_b, ll_b, m_b = in_b
+    t_len = ll.shape[-2]
+    ll_t = jnp.transpose(_bcast(ll, ll_b, n), (1, 2, 0))                # (T, Q, N)
+    m_t = _bcast(m, m_b, n).T                                          # (T, N)
+    delta0_t = (log_pi.T if lp_b else log_pi[:, None]) + ll_t[0]        # (Q, N)
+    # row i of log A as a (Q_to, 1) column (shared) or (Q_to, N) block (per sequence)
+    rows = jnp.transpose(log_a, (1, 2, 0)) if la_b else log_a[:, :, None]
+
+    def step(delta, t):
+        valid = m_t[t]
+        return jnp.where(valid[None], _max_rows(delta, rows) + ll_t[t], delta), delta
+
+    delta_last, deltas = lax.scan(step, delta0_t, jnp.arange(1, t_len))   # deltas (T-1, Q, N)
+    last = jnp.argmax(delta_last, axis=0).astype(jnp.int32)              # (N,)
+    cols = (lambda s: jnp.take_along_axis(log_a, s[:, None, None], axis=2)[:, :, 0].T) if la_b else \
+        (lambda s: log_a.T[s].T)                                        # log A[:, s_n] as (Q, N)
+
+    def trace(state, t):
+        _, prev = _first_argmax_rows(deltas[t] + cols(state))
+        prev = jnp.where(m_t[t + 1], prev, state)
+        return prev, prev
+
+    _, prevs = lax.scan(trace, last, jnp.arange(t_len - 1), reverse=True)  # (T-1, N)
+    path = jnp.concatenate([prevs, last[None]], axis=0).T               # (N, T)
+    return path, jnp.take_along_axis(delta_last, last[None], axis=0)[0]
+
+
+def _viterbi_backs_plain(log_a, log_pi, ll, m):
+    delta0 = log_pi + ll[0]
     q = ll.shape[-1]
     idx = jnp.arange(q, dtype=jnp.int32)
 
     def step(delta, inp):
         l_t, valid = inp
-        # max / argmax over the "from" state of delta[i] + log A[i, :], written as a chain of
-        # elementwise maxima over rows: XLA vectorises it along the "to" axis, whereas a (variadic)
-        # argmax reduction inside the scan was ~7x slower at Q = 40. Strict ">" keeps the first
-        # maximiser, like argmax.
         best = delta[0] + log_a[0]
         back = jnp.zeros((q,), jnp.int32)
         for i in range(1, q):
@@ -308,12 +385,13 @@ def _viterbi_plain(log_a, delta0, ll, m):
     return jnp.concatenate([prevs, last[None]]), delta_last[last]
 
 
-def _viterbi_batched(n, in_b, log_a, delta0, ll, m):
-    la_b, d0_b, ll_b, m_b = in_b
+def _viterbi_backs_batched(n, in_b, log_a, log_pi, ll, m):
+    la_b, lp_b, ll_b, m_b = in_b
     q = ll.shape[-1]
-    ll_t = jnp.transpose(_bcast(ll, ll_b, n), (1, 2, 0))[1:]            # (T-1, Q, N)
+    ll_t = jnp.transpose(_bcast(ll, ll_b, n), (1, 2, 0))                # (T, Q, N)
+    delta0_t = (log_pi.T if lp_b else log_pi[:, None]) + ll_t[0]        # (Q, N)
+    ll_t = ll_t[1:]
     m_t = _bcast(m, m_b, n).T[1:]
-    delta0_t = _bcast(delta0, d0_b, n).T                               # (Q, N)
     # row i of log A as a (Q_to, 1) column (shared) or (Q_to, N) block (per sequence)
     rows = jnp.transpose(log_a, (1, 2, 0)) if la_b else log_a[:, :, None]
     idx = jnp.broadcast_to(jnp.arange(q, dtype=jnp.int32)[:, None], (q, n))
@@ -339,6 +417,18 @@ def _viterbi_batched(n, in_b, log_a, delta0, ll, m):
     _, prevs = lax.scan(trace, last, backs, reverse=True)               # (T-1, N)
     path = jnp.concatenate([prevs, last[None]], axis=0).T               # (N, T)
     return path, jnp.take_along_axis(delta_last, last[None], axis=0)[0]
+
+
+def _viterbi_plain(log_a, log_pi, ll, m):
+    """Max-product recursion and traceback of one sequence: ``log_a (Q, Q)``, ``log_pi (Q,)``,
+    ``ll (T, Q)`` emission log-likelihoods, ``m (T,)``. Returns ``(path (T,) int32, log_prob)``."""
+    impl = _viterbi_recompute_plain if ll.shape[-1] >= _VITERBI_RECOMPUTE_MIN_STATES else _viterbi_backs_plain
+    return impl(log_a, log_pi, ll, m)
+
+
+def _viterbi_batched(n, in_b, log_a, log_pi, ll, m):
+    impl = _viterbi_recompute_batched if ll.shape[-1] >= _VITERBI_RECOMPUTE_MIN_STATES else _viterbi_backs_batched
+    return impl(n, in_b, log_a, log_pi, ll, m)
 
 
 viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)

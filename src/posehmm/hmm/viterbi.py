@@ -16,8 +16,8 @@ def _viterbi(params: HMMParams, x, mask):
     m = jnp.ones((t,), bool) if mask is None else jnp.asarray(mask, bool)
     with jax.numpy_dtype_promotion("standard"):
         log_a = jnp.log(params.transition_matrix)
-        delta0 = jnp.log(params.initial_probs) + ll[0]
-    path, log_prob = viterbi_kernel(log_a.astype(ll.dtype), delta0.astype(ll.dtype), ll, m)
+        log_pi = jnp.log(params.initial_probs)
+    path, log_prob = viterbi_kernel(log_a.astype(ll.dtype), log_pi.astype(ll.dtype), ll, m)
     return jnp.where(m, path, -1).astype(jnp.int32), log_prob
 
 
