@@ -23,6 +23,12 @@ Large configurations (D: one (N, T, D) float64 array is 65 MB) are dominated on 
 page faults: XLA allocates a program's temporaries as one block, above malloc's mmap threshold
 (32 MiB) that block is a fresh mapping on every call, and every 4 KiB page of it faults. The header
 prints the ``GLIBC_TUNABLES`` in effect.
+
+Smaller temporaries fault too with glibc's defaults: the freed top of the heap is trimmed after
+each call and faulted in again on the next (a Viterbi pass on A: 2324 faults and 4.8 ms per call).
+The timing processes therefore call :func:`posehmm.tune_malloc` first (as the ``posehmm`` command
+does), which keeps freed memory in the heap for every library in the process; ``--default-malloc``
+leaves glibc's defaults.
 """
 
 from __future__ import annotations
@@ -58,6 +64,9 @@ def parse_args(argv=None):
     p.add_argument("--hugepages", action="store_true",
                    help="run with GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (transparent huge pages for malloc's large "
                         "mappings: far fewer first-touch page faults on big temporaries, for every library timed)")
+    p.add_argument("--default-malloc", action="store_true",
+                   help="leave glibc's malloc defaults (by default the timing processes call posehmm.tune_malloc(), "
+                        "which applies to every library timed in them)")
     args = p.parse_args(argv)
     if args.quick:
         args.configs, args.dtypes, args.repeats = "A", "float32", 2
@@ -287,6 +296,9 @@ def fmt_ms(s):
 
 
 def run_dtype(args, dtype: str) -> None:
+    import posehmm
+
+    tuned = False if args.default_malloc else posehmm.tune_malloc()
     import jax
 
     jax.config.update("jax_enable_x64", dtype == "float64")
@@ -302,8 +314,10 @@ def run_dtype(args, dtype: str) -> None:
     import hmmlearn
 
     peak = measure_peak_gflops(dtype)
+    malloc_note = "glibc defaults" if args.default_malloc else f"posehmm.tune_malloc() applied: {tuned}"
     print(f"\n=== {dtype} | jax {jax.__version__} on {jax.devices()[0].platform} ({os.cpu_count()} cores) | "
-          f"hmmlearn {hmmlearn.__version__} | {dyn_note} | GLIBC_TUNABLES={os.environ.get('GLIBC_TUNABLES', '')!r}")
+          f"hmmlearn {hmmlearn.__version__} | {dyn_note} | GLIBC_TUNABLES={os.environ.get('GLIBC_TUNABLES', '')!r} | "
+          f"malloc: {malloc_note}")
     print(f"peak (jnp.matmul 2048^2, {dtype}): {peak:.1f} GFLOP/s")
     for cfg in args.configs:
         n, t, d, q = CONFIGS[cfg]
@@ -363,6 +377,7 @@ def main(argv=None) -> int:
         cmd = [sys.executable, os.path.abspath(__file__), "--configs", ",".join(args.configs), "--dtypes", dt,
                "--repeats", str(args.repeats), "--seed", str(args.seed)]
         cmd += ["--no-peers"] * args.no_peers + ["--no-grad-compare"] * args.no_grad_compare
+        cmd += ["--default-malloc"] * args.default_malloc
         rc |= subprocess.call(cmd, env=env)
     return rc
 

@@ -483,3 +483,50 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     np.testing.assert_allclose(float(ll), float(stats.log_likelihood), rtol=1e-12)
     for name, g, w in zip(hmm.HMMParams._fields, new, want):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("per_sequence_params", [False, True])
+def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params):
+    """Viterbi for Q >= 24 keeps the messages and recomputes each back-pointer in the traceback; it
+    must return the stored-back-pointer path exactly, ties included (quantised log-likelihoods and
+    equal transition entries make many), on a ragged batch with forbidden transitions, and per
+    sequence under ``lax.map`` too."""
+    from posehmm.hmm import _batched as B
+
+    n, t, q = 6, 23, 5
+    rng = np.random.default_rng(3)
+    ll = jnp.asarray(np.round(rng.standard_normal((n, t, q)) * 2) / 2)
+    a = np.where(rng.random((n if per_sequence_params else 1, q, q)) < 0.2, 0.0, 1.0)
+    a = a / a.sum(-1, keepdims=True)
+    with np.errstate(divide="ignore"):
+        log_a = jnp.asarray(np.log(a if per_sequence_params else a[0]))
+    log_pi = jnp.asarray(np.log(np.full((n, q) if per_sequence_params else (q,), 1.0 / q)))
+    lengths = rng.integers(1, t + 1, n)
+    mask = jnp.asarray(np.arange(t)[None, :] < lengths[:, None])
+    flags = [per_sequence_params, per_sequence_params, True, True]
+    got = B._viterbi_recompute_batched(n, flags, log_a, log_pi, ll, mask)
+    want = B._viterbi_backs_batched(n, flags, log_a, log_pi, ll, mask)
+    np.testing.assert_array_equal(np.asarray(got[0]), np.asarray(want[0]))
+    np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(want[1]))
+    pax = 0 if per_sequence_params else None
+    for fn in (B._viterbi_recompute_plain, B._viterbi_backs_plain):
+        single = jax.vmap(lambda la, d0, l, mm, f=fn: jax.lax.map(lambda z: f(*z), (la[None], d0[None], l[None], mm[None])),
+                          in_axes=(pax, pax, 0, 0))(log_a, log_pi, ll, mask)
+        np.testing.assert_array_equal(np.asarray(single[0])[:, 0], np.asarray(want[0]))
+        np.testing.assert_array_equal(np.asarray(single[1])[:, 0], np.asarray(want[1]))
+
+
+def test_tune_malloc_applies_on_glibc_and_can_be_declined(monkeypatch):
+    import ctypes
+    import sys
+
+    import posehmm
+
+    monkeypatch.setenv("POSEHMM_DEFAULT_MALLOC", "1")
+    assert posehmm.tune_malloc() is False
+    monkeypatch.delenv("POSEHMM_DEFAULT_MALLOC")
+    try:
+        glibc = sys.platform.startswith("linux") and bool(ctypes.CDLL(None).gnu_get_libc_version())
+    except (OSError, AttributeError):
+        glibc = False
+    assert posehmm.tune_malloc() is glibc

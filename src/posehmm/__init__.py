@@ -9,8 +9,9 @@ from __future__ import annotations
 import importlib
 
 from ._version import __version__ as __version__
+from .runtime import tune_malloc as tune_malloc
 
-__all__ = ["__version__", "hmm", "gradients", "errors", "learn", "models", "data", "metrics"]
+__all__ = ["__version__", "tune_malloc", "hmm", "gradients", "errors", "learn", "models", "data", "metrics"]
 
 _LAZY = {"hmm", "gradients", "errors", "learn", "models", "data", "metrics", "priors", "viz", "datasets"}
 

@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from ..runtime import tune_malloc
+
+    tune_malloc()
     try:
         rc = args.func(args)
         return int(rc or 0)

@@ -1,0 +1,44 @@
+"""Process settings that make the engine's repeated calls fast: :func:`tune_malloc`."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+
+TRIM_THRESHOLD = 1 << 30
+MMAP_THRESHOLD = 32 << 20
+
+
+def tune_malloc(trim_threshold: int = TRIM_THRESHOLD, mmap_threshold: int = MMAP_THRESHOLD) -> bool:
+    """Keep freed memory in glibc's heap instead of returning it to the OS after every call.
+
+    Each compiled XLA program allocates its temporaries as one block per call and frees it on
+    return. With glibc's defaults the freed top of the heap is trimmed (given back) as soon as it
+    exceeds twice the last large block, so the next call maps it again and takes a page fault for
+    every 4 KiB of it: measured, a Viterbi pass over a (64, 256, 62) float32 batch (9 MiB of
+    temporaries) took 2324 faults and 4.8 ms per call, and 0 faults and 2.4 ms after this call.
+    It sets a fixed mmap threshold (``mmap_threshold``; glibc's maximum is 32 MiB, so blocks
+    above it are still fresh mappings) and trims the heap only above ``trim_threshold`` bytes of
+    free top, so a process may keep up to that much freed memory resident.
+
+    Affects the whole process (every library in it). The ``posehmm`` command calls it at start;
+    set ``POSEHMM_DEFAULT_MALLOC=1`` to leave glibc's defaults. The same settings, for a process
+    started from outside: ``GLIBC_TUNABLES=glibc.malloc.trim_threshold=1073741824:glibc.malloc.mmap_threshold=33554432``.
+
+    Returns:
+        True if the settings were applied (Linux with glibc), False otherwise (a no-op).
+    """
+    if not sys.platform.startswith("linux") or os.environ.get("POSEHMM_DEFAULT_MALLOC") == "1":
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):       # not glibc (musl, ...)
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_TRIM_THRESHOLD, int(trim_threshold))) and bool(mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold)))
