@@ -3,8 +3,9 @@
 A script, never a test. One synthetic data set per configuration (a random diagonal-Gaussian HMM,
 fixed seed), timed after warm-up; compile time (first call minus the median) is reported apart.
 
-Tasks: log-likelihood, posteriors, one EM step (closed-form M-step), gradient (posehmm "fisher";
-dynamax ``jax.grad``; hmmlearn has none) and Viterbi. Configurations ``(N, T, D, Q)``:
+Tasks: log-likelihood, posteriors, one EM step (closed-form M-step), gradient of the batch's total
+log-likelihood (posehmm ``batch_loglik_grad`` "fisher"; dynamax ``jax.grad``; hmmlearn has none) and
+Viterbi. Configurations ``(N, T, D, Q)``:
 A (64, 256, 62, 10), B (64, 256, 62, 40), C (8, 2048, 62, 20), D (1024, 128, 62, 10).
 Each dtype runs in its own child process (float32 with ``jax_enable_x64`` off, float64 with it on),
 so the peers run in that dtype too (hmmlearn always computes in float64).
@@ -158,7 +159,7 @@ def bench_posehmm(true_params, x_np, dtype, repeats):
     import jax.numpy as jnp
     import numpy as np
 
-    from posehmm.gradients import loglik_grad
+    from posehmm.gradients import batch_loglik_grad
     from posehmm.hmm import HMMParams, log_likelihood, posteriors, viterbi
     from posehmm.learn.em import em_step
 
@@ -173,10 +174,8 @@ def bench_posehmm(true_params, x_np, dtype, repeats):
     post_b = jax.jit(jax.vmap(posteriors, in_axes=(None, 0, 0)))
     vit_b = jax.jit(jax.vmap(viterbi, in_axes=(None, 0, 0)))
 
-    @jax.jit
-    def grad_b(p, xx, mm):
-        g = jax.vmap(partial(loglik_grad, method="fisher"), in_axes=(None, 0, 0))(p, xx, mm)
-        return jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), g)
+    def grad_b(p, xx, mm):     # the summed gradient of a batch under one shared model, with its value
+        return batch_loglik_grad(p, xx, mm, method="fisher")
 
     fns = {
         "loglik": lambda: ll_b(params, x, mask).block_until_ready(),

@@ -229,3 +229,38 @@ def test_unknown_method_and_bad_input_raise(model):
     bad[4, 1] = np.nan
     with pytest.raises(PosehmmError, match="non-finite"):
         loglik_grad(params, bad, method="forward")
+
+
+@pytest.mark.parametrize("blocks", [False, True])
+def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
+    """The batch gradient (one forward-backward; flat moments in blocks of sequences when large)
+    equals the sum of the per-sequence gradients, for every method; bad batches raise errors that
+    name the sequence."""
+    from posehmm.errors import InvalidValueError, ShapeError
+    from posehmm.gradients import batch_loglik_grad
+    from posehmm.hmm import _batched, random_params
+
+    q, d, t, n = 3, 4, 13, 5
+    params = random_params(jax.random.PRNGKey(5), q, d, dtype=jnp.float64)
+    rng = np.random.default_rng(5)
+    seqs = [rng.standard_normal((int(ln), d)) + 100.0 for ln in [t, 1, 7, t, 4]]
+    if blocks:   # ~2 sequences a block; a padded length of its own, so no program cached without blocks is reused
+        monkeypatch.setattr(_batched, "_BLOCK_BYTES", 2 * t * d * 8)
+    xb, mb = pad_batch(seqs, max_len=t + 2 if blocks else t, dtype=np.float64)
+    t = xb.shape[1]
+    per = [loglik_grad(params, s, method="fisher") for s in seqs]
+    want = [sum(np.asarray(g[k]) for g in per) for k in range(4)]
+    for method in METHODS:
+        got = batch_loglik_grad(params, xb, mb, method=method)
+        for name, g, w in zip(HMMParams._fields, got, want):
+            assert _rel(np.asarray(g), w) <= 1e-9, (method, name)
+    with pytest.raises(ShapeError, match=r"\(N, T, D\)"):
+        batch_loglik_grad(params, xb[0], mb[0])
+    holed = mb.copy()
+    holed[2, 0] = False
+    with pytest.raises(InvalidValueError, match=r"mask\[2\]"):
+        batch_loglik_grad(params, xb, holed)
+    bad = xb.copy()
+    bad[3, 2, 1] = np.nan
+    with pytest.raises(InvalidValueError, match=r"x\[3\] contains NaN"):
+        batch_loglik_grad(params, bad, mb)

@@ -20,16 +20,20 @@ Every kernel works on one sequence and ``jax.vmap``\\ s over a padded batch (``m
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from .errors import InvalidValueError
-from .hmm.emissions import _centre, moments_kernel
+from .hmm import _batched
+from .hmm.emissions import _centre, batch_moments, moments_kernel
 from .hmm.inference import _emissions, _log_likelihood, _prepare, _smooth
 from .hmm.params import HMMParams
 
-__all__ = ["METHODS", "loglik_grad", "softmax_logit_grad", "logit_grads"]
+__all__ = ["METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"]
 
 METHODS = ("fisher", "forward", "autodiff")
 
@@ -55,20 +59,40 @@ def _grad_fisher(params: HMMParams, x, mask, observed):
     dtype = jnp.result_type(params.means)
     ll, m = _emissions(params, x, mask, observed)
     _, _, gamma, g_pi, g_a = _smooth(params, ll, m)               # gamma (T, Q) zero on padding
-    centre = _centre(params.means)
-    mc = params.means if centre is None else params.means - centre
-    prec = jnp.exp(-2.0 * params.log_sigma)
     if observed is None:
         occ = jnp.sum(gamma, axis=0)[:, None]                      # (Q, 1)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)               # (Q, D)
     s1, s2 = moments_kernel(params.means, jnp.asarray(x, dtype), gamma, observed)  # about the centre
+    return HMMParams(g_pi, g_a, *_emission_partials(params, occ, s1, s2))
+
+
+def _emission_partials(params: HMMParams, occ, s1, s2):
+    """``(g_mu, g_kappa)`` from the occupancy and the posterior moments about ``_centre(means)``."""
+    centre = _centre(params.means)
+    mc = params.means if centre is None else params.means - centre
+    prec = jnp.exp(-2.0 * params.log_sigma)
     # sum_t gamma (x - mu) and sum_t gamma (x - mu)^2 from the centred moments.
     d1 = s1 - occ * mc
     d2 = s2 - 2.0 * mc * s1 + occ * mc * mc
-    g_mu = d1 * prec
-    g_kappa = d2 * prec - occ
-    return HMMParams(g_pi, g_a, g_mu, g_kappa)
+    return d1 * prec, d2 * prec - occ
+
+
+def _batch_grad_fisher(params: HMMParams, x, mask):
+    """Summed Fisher gradient of a batch (see :func:`batch_loglik_grad`)."""
+    dtype = jnp.result_type(params.means)
+    x = jnp.asarray(x, dtype)
+    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
+    _, _, gamma, r1, counts = jax.vmap(_smooth, in_axes=(None, 0, 0))(params, ll, m)
+    occ = jnp.sum(gamma, axis=(0, 1))[:, None]
+    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
+        # per-sequence products, then the sum: measured as fast as the flat ones here (C: 15 % faster)
+        s1, s2 = (jnp.sum(v, axis=0) for v in jax.vmap(moments_kernel, in_axes=(None, 0, 0, None))(
+            params.means, x, gamma, None))
+    else:       # flat products a block of sequences at a time (D: 1.45x faster than per sequence)
+        s1, s2 = batch_moments(params.means, x, gamma)
+    g_mu, g_kappa = _emission_partials(params, occ, s1, s2)
+    return HMMParams(jnp.sum(r1, axis=0), jnp.sum(counts, axis=0), g_mu, g_kappa)
 
 
 def _grad_forward(params: HMMParams, x, mask, observed):
@@ -164,6 +188,66 @@ def loglik_grad(params: HMMParams, x, mask=None, method: str = "fisher", *, obse
                                 f"got {method!r}")
     check_inputs(params, x, mask, observed)
     return _KERNELS[method](params, x, mask, observed)
+
+
+def batch_loglik_grad(params: HMMParams, x, mask=None, method: str = "fisher") -> HMMParams:
+    """Gradient of a padded batch's total log-likelihood, for one model shared by all sequences.
+
+    Args:
+        params: the HMM.
+        x: ``(N, T, D)`` padded observations.
+        mask: optional ``(N, T)`` right-padded bool.
+        method: as in :func:`loglik_grad`. ``"fisher"`` runs one batched forward-backward and, for a
+            large batch, sums the emission moments as flat ``(Q, N*T) @ (N*T, D)`` products a block
+            of sequences at a time; the others sum the per-sequence gradients.
+
+    Returns:
+        :class:`~posehmm.hmm.HMMParams` of :math:`\\sum_n \\partial \\log P(X_n) / \\partial \\theta`
+        (the sum of ``jax.vmap(loglik_grad)`` over the batch); the value is :func:`posehmm.hmm.log_likelihood`'s.
+    """
+    from ._validate import check_params, is_concrete
+    from .errors import ShapeError
+
+    if not isinstance(method, str) or method not in _KERNELS:
+        raise InvalidValueError(f"batch_loglik_grad: method must be one of {', '.join(map(repr, METHODS))}, "
+                                f"got {method!r}")
+    shape = jnp.shape(x)
+    if len(shape) != 3 or shape[0] < 1 or shape[1] < 1:
+        raise ShapeError(f"batch_loglik_grad: x must be a non-empty padded batch (N, T, D), got shape {shape}")
+    if mask is None:
+        mask = jnp.ones(shape[:2], bool)
+    if jnp.shape(mask) != shape[:2]:
+        raise ShapeError(f"batch_loglik_grad: mask must have shape {shape[:2]} (N, T), got {jnp.shape(mask)}")
+    concrete = is_concrete(params, x, mask)
+    if concrete:
+        _, d = check_params(params)
+        if shape[2] != d:
+            raise ShapeError(f"batch_loglik_grad: x has {shape[2]} channels but the model expects emission_dim={d}")
+    # The per-sequence checks of x and mask run inside the same compiled program (no extra pass or
+    # host transfer of the data); the result is only returned if they pass.
+    grads, finite, padded = _batch_grad_checked(params, x, mask, method)
+    if concrete:
+        finite, padded = np.asarray(finite), np.asarray(padded)
+        bad = np.flatnonzero(~padded)
+        if bad.size:
+            raise InvalidValueError(f"batch_loglik_grad: mask[{bad[0]}] must be right-padded with a valid first "
+                                    "frame (valid frames first, then padding)")
+        bad = np.flatnonzero(~finite)
+        if bad.size:
+            raise InvalidValueError(f"batch_loglik_grad: x[{bad[0]}] contains NaN or inf "
+                                    f"({bad.size} of {shape[0]} sequences do); expected finite observations")
+    return grads
+
+
+@partial(jax.jit, static_argnames="method")
+def _batch_grad_checked(params, x, mask, method):
+    mask = jnp.asarray(mask, bool)
+    finite = jnp.all(jnp.isfinite(x), axis=(1, 2))
+    padded = mask[:, 0] & ~jnp.any(~mask[:, :-1] & mask[:, 1:], axis=1)
+    if method == "fisher":
+        return _batch_grad_fisher(params, x, mask), finite, padded
+    grads = jax.vmap(lambda xx, mm: _KERNELS[method](params, xx, mm, None))(x, mask)
+    return jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), grads), finite, padded
 
 
 def softmax_logit_grad(probs, grad, axis: int = -1) -> jax.Array:

@@ -7,6 +7,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from . import _batched
 from ._batched import vmap_in_blocks, vmap_specialised
 from .params import HMMParams
 
@@ -58,6 +59,35 @@ def _moments_plain(means, x, gamma, observed):
     sum_t gamma_t o_t xc_t^2)``, both ``(Q, D)``, with ``gamma (T, Q)`` and ``xc = x - centre``."""
     _, xo, xo2 = _features(means, x, observed)
     return gamma.T @ xo, gamma.T @ xo2
+
+
+def batch_moments(means, x, gamma):
+    """``(sum gamma^T xc, sum gamma^T xc^2)``, each ``(Q, D)``, summed over a batch ``x (N, T, D)``,
+    ``gamma (N, T, Q)`` (zero at padded frames), about ``_centre(means)``.
+
+    Two flat ``(Q, N*T) @ (N*T, D)`` products (twice as fast as N per-sequence ones on config B,
+    measured); for a large batch, per block of sequences (no (N, T, D) temporary; the last block
+    ends at N and gives the sequences it repeats weight 0).
+    """
+    n, _, d = x.shape
+    q = gamma.shape[-1]
+
+    def flat(xb, gb):
+        return _moments_plain(means, xb.reshape(-1, d), gb.reshape(-1, q), None)
+
+    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
+        return flat(x, gamma)
+    bs = max(1, _batched._BLOCK_BYTES // (x.size // n * x.dtype.itemsize))
+
+    def block(i, acc):
+        start = jnp.minimum(i * bs, n - bs)
+        fresh = ((start + jnp.arange(bs)) >= i * bs).astype(gamma.dtype)
+        gb = jax.lax.dynamic_slice_in_dim(gamma, start, bs, 0) * fresh[:, None, None]
+        sb = flat(jax.lax.dynamic_slice_in_dim(x, start, bs, 0), gb)
+        return acc[0] + sb[0], acc[1] + sb[1]
+
+    zero = jnp.zeros((q, d), x.dtype)
+    return jax.lax.fori_loop(0, -(-n // bs), block, (zero, zero))
 
 
 def _blocked(fn):

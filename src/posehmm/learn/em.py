@@ -17,8 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm import _batched
-from ..hmm.emissions import _centre, _moments_plain, moments_kernel
+from ..hmm.emissions import _centre, batch_moments, moments_kernel
 from ..hmm.inference import _posteriors
 from ..hmm.params import HMMParams
 
@@ -96,37 +95,13 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
     return HMMParams(pi, a, means, 0.5 * jnp.log(var))
 
 
-def _flat_moments(means, x, gamma):
-    """``(gamma^T xc, gamma^T xc^2)`` summed over a batch ``x (N, T, D)``, ``gamma (N, T, Q)`` as two flat
-    ``(Q, N*T) @ (N*T, D)`` products (twice as fast as N per-sequence ones on config B, measured)."""
-    d, q = x.shape[-1], gamma.shape[-1]
-    return _moments_plain(means, x.reshape(-1, d), gamma.reshape(-1, q), None)
-
-
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     x = jnp.asarray(x, jnp.result_type(params.means))
-    n = x.shape[0]
     post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None))(params, x, mask, None)
     q, d = params.means.shape
     gamma = post.smoothed_probs                                   # (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
-    # The moments a block of sequences at a time when the batch is large (no (N, T, D) temporary):
-    # per-block flat sums, then summed over the blocks.
-    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
-        s1, s2 = _flat_moments(params.means, x, gamma)
-    else:
-        bs = max(1, _batched._BLOCK_BYTES // (x.size // n * x.dtype.itemsize))
-
-        def block(i, acc):
-            # the last block ends at n; its sequences already summed get weight 0
-            start = jnp.minimum(i * bs, n - bs)
-            fresh = (start + jnp.arange(bs)) >= i * bs
-            gb = jax.lax.dynamic_slice_in_dim(gamma, start, bs, 0) * fresh.astype(gamma.dtype)[:, None, None]
-            sb = _flat_moments(params.means, jax.lax.dynamic_slice_in_dim(x, start, bs, 0), gb)
-            return acc[0] + sb[0], acc[1] + sb[1]
-
-        zero = jnp.zeros((q, d), x.dtype)
-        s1, s2 = jax.lax.fori_loop(0, -(-n // bs), block, (zero, zero))
+    s1, s2 = batch_moments(params.means, x, gamma)
     sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
     total = SufficientStats(jnp.sum(post.log_likelihood), jnp.sum(gamma[:, 0], axis=0),
                             jnp.sum(post.transition_counts, axis=0), occ, sx, sxx)
