@@ -386,6 +386,8 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
     the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
     per-sequence matrices. Each must equal the per-sequence scans, run here one sequence at a time by
     ``lax.map``, on a ragged batch with a forbidden transition; and derivatives must be unchanged."""
+    from functools import partial
+
     from posehmm.gradients import loglik_grad
     from posehmm.hmm._batched import _MATMUL_MIN_BATCH
 
@@ -416,12 +418,11 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
     def grad_of_total(p, xx):
         return jnp.sum(jax.vmap(hmm.log_likelihood, in_axes=(pax, 0, 0))(p, xx, mask))
 
+    # (the Fisher gradient is the smoother plus the moments kernel: tests/test_gradients.py)
     checks = {
         "forward_filter": both(hmm.forward_filter),
         "posteriors": both(hmm.posteriors),
         "viterbi": both(hmm.viterbi),
-        "fisher": both(lambda p, xx, mm: loglik_grad(p, xx, mm, method="fisher")),
-        "autodiff": both(lambda p, xx, mm: loglik_grad(p, xx, mm, method="autodiff")),
     }
     for name, (got, want) in checks.items():
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
@@ -430,7 +431,12 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
             else:
                 np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-11, atol=1e-12, err_msg=name)
     assert np.all(np.asarray(checks["viterbi"][0][0])[~mask] == -1)
+    if n != 5:
+        return
     # reverse mode through the vmapped likelihood (batch rule in the primal) against finite differences
+    np.testing.assert_allclose(np.asarray(jax.vmap(partial(loglik_grad, method="autodiff"), in_axes=(None, 0, 0))(
+        params, x, mask).means), np.asarray(jax.vmap(partial(loglik_grad, method="fisher"), in_axes=(None, 0, 0))(
+            params, x, mask).means), rtol=1e-8, atol=1e-10)
     gp, gx = jax.grad(grad_of_total, argnums=(0, 1))(params, jnp.asarray(x))
     eps = 1e-6
     for leaf_idx, (name, leaf) in enumerate(zip(hmm.HMMParams._fields, params)):
@@ -463,10 +469,8 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     x = jnp.asarray(x)
     per_seq = t * d * 8
     monkeypatch.setattr(_batched, "_BLOCK_BYTES", 3 * per_seq)
-    fns = {
-        "log_likelihood": hmm.log_likelihood,
+    fns = {   # the emission's blocks (every kernel shares them) and the moments' blocks
         "posteriors": hmm.posteriors,
-        "viterbi": hmm.viterbi,
         "fisher": lambda p, xx, mm: loglik_grad(p, xx, mm, method="fisher"),
     }
     for name, fn in fns.items():

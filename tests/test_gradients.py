@@ -250,7 +250,7 @@ def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
     t = xb.shape[1]
     per = [loglik_grad(params, s, method="fisher") for s in seqs]
     want = [sum(np.asarray(g[k]) for g in per) for k in range(4)]
-    for method in METHODS:
+    for method in ("fisher",) if blocks else METHODS:       # only "fisher" has a batch path of its own
         got = batch_loglik_grad(params, xb, mb, method=method)
         for name, g, w in zip(HMMParams._fields, got, want):
             assert _rel(np.asarray(g), w) <= 1e-9, (method, name)
