@@ -174,7 +174,7 @@ def bench_posehmm(true_params, x_np, dtype, repeats):
     post_b = jax.jit(jax.vmap(posteriors, in_axes=(None, 0, 0)))
     vit_b = jax.jit(jax.vmap(viterbi, in_axes=(None, 0, 0)))
 
-    def grad_b(p, xx, mm):     # the summed gradient of a batch under one shared model, with its value
+    def grad_b(p, xx, mm):     # the summed gradient of a batch under one shared model (input checks included)
         return batch_loglik_grad(p, xx, mm, method="fisher")
 
     fns = {

@@ -438,6 +438,17 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
         params, x, mask).means), np.asarray(jax.vmap(partial(loglik_grad, method="fisher"), in_axes=(None, 0, 0))(
             params, x, mask).means), rtol=1e-8, atol=1e-10)
     gp, gx = jax.grad(grad_of_total, argnums=(0, 1))(params, jnp.asarray(x))
+    # forward mode and second order through the batch rule: jvp = <grad, v>; the Hessian is symmetric
+    v = jnp.asarray(np.random.default_rng(0).standard_normal(params.means.shape))
+    jv = jax.jvp(lambda mu: grad_of_total(params._replace(means=mu), x), (params.means,), (v,))[1]
+    np.testing.assert_allclose(float(jv), float(jnp.sum(gp.means * v)), rtol=1e-10)
+    h = jax.hessian(lambda mu: grad_of_total(params._replace(means=mu), x))(params.means).reshape(q * d, q * d)
+    np.testing.assert_allclose(np.asarray(h), np.asarray(h).T, rtol=1e-9, atol=1e-9)
+    e = np.zeros(params.means.shape)
+    e.flat[1] = 1e-5
+    col = (jax.grad(grad_of_total)(params._replace(means=params.means + e), x).means
+           - jax.grad(grad_of_total)(params._replace(means=params.means - e), x).means) / 2e-5
+    np.testing.assert_allclose(np.asarray(h[:, 1]), np.asarray(col).ravel(), rtol=1e-5, atol=1e-5)
     eps = 1e-6
     for leaf_idx, (name, leaf) in enumerate(zip(hmm.HMMParams._fields, params)):
         if name in ("initial_probs", "transition_matrix"):
@@ -512,6 +523,12 @@ def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params)
     want = B._viterbi_backs_batched(n, flags, log_a, log_pi, ll, mask)
     np.testing.assert_array_equal(np.asarray(got[0]), np.asarray(want[0]))
     np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(want[1]))
+    one = hmm.random_params(jax.random.PRNGKey(4), B._VITERBI_RECOMPUTE_MIN_STATES, 2, dtype=jnp.float64)
+    x1 = jnp.asarray(rng.standard_normal((3, 1, 2)))          # T = 1 under the batch rule (no traceback steps)
+    got1 = jax.vmap(hmm.viterbi, in_axes=(None, 0))(one, x1)
+    for i in range(3):
+        want1 = hmm.viterbi(one, x1[i])
+        assert int(got1[0][i, 0]) == int(want1[0][0]) and float(got1[1][i]) == float(want1[1])
     pax = 0 if per_sequence_params else None
     for fn in (B._viterbi_recompute_plain, B._viterbi_backs_plain):
         single = jax.vmap(lambda la, d0, l, mm, f=fn: jax.lax.map(lambda z: f(*z), (la[None], d0[None], l[None], mm[None])),

@@ -203,7 +203,10 @@ def batch_loglik_grad(params: HMMParams, x, mask=None, method: str = "fisher") -
 
     Returns:
         :class:`~posehmm.hmm.HMMParams` of :math:`\\sum_n \\partial \\log P(X_n) / \\partial \\theta`
-        (the sum of ``jax.vmap(loglik_grad)`` over the batch); the value is :func:`posehmm.hmm.log_likelihood`'s.
+        (the sum of ``jax.vmap(loglik_grad)`` over the batch).
+
+    The checks of ``params``, ``x`` and ``mask`` (finite frames, right-padded masks) run on concrete
+    values; under ``jit`` or ``vmap`` only the shapes are checked.
     """
     from ._validate import check_params, is_concrete
     from .errors import ShapeError

@@ -31,7 +31,8 @@ def tune_malloc(trim_threshold: int = TRIM_THRESHOLD, mmap_threshold: int = MMAP
     started from outside: ``GLIBC_TUNABLES=glibc.malloc.trim_threshold=1073741824:glibc.malloc.mmap_threshold=33554432``.
 
     Returns:
-        True if the settings were applied (Linux with glibc), False otherwise (a no-op).
+        True if both settings were applied (Linux with glibc), False otherwise (a no-op elsewhere;
+        values above 2**31 - 1 are clamped to it).
     """
     if not sys.platform.startswith("linux") or os.environ.get("POSEHMM_DEFAULT_MALLOC") == "1":
         return False
@@ -41,4 +42,7 @@ def tune_malloc(trim_threshold: int = TRIM_THRESHOLD, mmap_threshold: int = MMAP
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(_M_TRIM_THRESHOLD, int(trim_threshold))) and bool(mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold)))
+    c_int_max = 2**31 - 1                    # mallopt takes an int
+    trim_ok = mallopt(_M_TRIM_THRESHOLD, min(int(trim_threshold), c_int_max))
+    mmap_ok = mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), c_int_max))
+    return bool(trim_ok) and bool(mmap_ok)

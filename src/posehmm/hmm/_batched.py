@@ -1,7 +1,7 @@
 """Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
 
-Each recursion below is written for one sequence (``(T, Q)`` arrays) and is what ``jit``, ``grad``
-and ``jvp`` see. Under ``jax.vmap`` a plain per-sequence scan carries ``(N, Q)`` rows and multiplies
+Each recursion below is written for one sequence (``(T, Q)`` arrays); that code is what ``jit``
+runs unbatched and what every derivative differentiates. Under ``jax.vmap`` a plain per-sequence scan carries ``(N, Q)`` rows and multiplies
 them by the ``(Q, Q)`` transition matrix with a matrix product whose inner dimension is only Q;
 measured on 2 cores that runs at a few GFLOP/s. The batch rules here carry ``(Q, N)`` instead: every
 elementwise operation runs along the batch (contiguous, vectorised) and the transition is one
@@ -10,8 +10,9 @@ of ``(Q, N)`` rows). Measured forward passes, float32, same process: 4-6x faster
 (N, T, Q) = (64, 256, 10) and (1024, 128, 10), 2.4x on (8, 2048, 20).
 
 Derivatives never see the batch rules: :func:`vmap_specialised` wraps each kernel in a
-``custom_vjp`` whose backward pass differentiates the per-sequence code, so reverse mode, under
-``vmap`` or not, gives exactly the plain scans' gradients (forward-mode ``jvp`` is not supported).
+``custom_jvp`` whose tangent is the per-sequence code's, so forward, reverse and higher-order
+derivatives, under ``vmap`` or not, are exactly the plain scans' (only the primal value uses the
+batch rule). Blocking (:func:`vmap_in_blocks`) likewise applies to the primal only.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ _MATMUL_MIN_BATCH = 32
 def vmap_specialised(plain, batched):
     """A per-sequence kernel ``plain(*arrays)`` that calls ``batched(axis_size, in_batched, *arrays)``
     under ``jax.vmap`` (which must return every output with a leading batch axis) and has ``plain``'s
-    reverse-mode derivatives."""
+    derivatives of every order."""
     cv = custom_vmap(plain)
 
     @cv.def_vmap
@@ -38,14 +39,16 @@ def vmap_specialised(plain, batched):
         out = batched(axis_size, list(in_batched), *args)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
-    # Reverse mode keeps the inputs and differentiates the per-sequence code in the backward pass
-    # (its forward recomputed there). ``jax.vjp``'s own residuals cannot be kept instead: under a
-    # batched ``jit`` JAX does not move them to the batch rule's output axes.
-    @jax.custom_vjp
+    # Derivatives are the per-sequence code's (its jvp; reverse mode transposes it), so forward,
+    # reverse and higher-order differentiation all work; only the primal value uses the batch rule.
+    @jax.custom_jvp
     def kernel(*args):
         return cv(*args)
 
-    kernel.defvjp(lambda *args: (cv(*args), args), lambda args, ct: jax.vjp(plain, *args)[1](ct))
+    @kernel.defjvp
+    def _jvp(primals, tangents):
+        return cv(*primals), jax.jvp(plain, primals, tangents)[1]
+
     return kernel
 
 
@@ -348,12 +351,13 @@ def _viterbi_recompute_batched(n, in_b, log_a, log_pi, ll, m):
     cols = (lambda s: jnp.take_along_axis(log_a, s[:, None, None], axis=2)[:, :, 0].T) if la_b else \
         (lambda s: log_a.T[s].T)                                        # log A[:, s_n] as (Q, N)
 
-    def trace(state, t):
-        _, prev = _first_argmax_rows(deltas[t] + cols(state))
-        prev = jnp.where(m_t[t + 1], prev, state)
+    def trace(state, inp):
+        delta, valid_next = inp
+        _, prev = _first_argmax_rows(delta + cols(state))
+        prev = jnp.where(valid_next, prev, state)
         return prev, prev
 
-    _, prevs = lax.scan(trace, last, jnp.arange(t_len - 1), reverse=True)  # (T-1, N)
+    _, prevs = lax.scan(trace, last, (deltas, m_t[1:]), reverse=True)   # (T-1, N)
     path = jnp.concatenate([prevs, last[None]], axis=0).T               # (N, T)
     return path, jnp.take_along_axis(delta_last, last[None], axis=0)[0]
 

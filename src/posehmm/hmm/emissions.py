@@ -86,7 +86,7 @@ def batch_moments(means, x, gamma):
         sb = flat(jax.lax.dynamic_slice_in_dim(x, start, bs, 0), gb)
         return acc[0] + sb[0], acc[1] + sb[1]
 
-    zero = jnp.zeros((q, d), x.dtype)
+    zero = jnp.zeros((q, d), jnp.result_type(means, x, gamma))
     return jax.lax.fori_loop(0, -(-n // bs), block, (zero, zero))
 
 
