@@ -41,7 +41,7 @@ class HMMParams(NamedTuple):
         return HMMParams(*(jnp.asarray(leaf, dtype=dtype) for leaf in self))
 
 
-def random_params(key, num_states: int, emission_dim: int, *, dtype=jnp.float64,
+def random_params(key, num_states: int, emission_dim: int, *, dtype=None,
                   spread: float = 3.0, self_transition: float = 0.8) -> HMMParams:
     """A random, well-conditioned HMM (for demos, tests and benchmarks).
 
@@ -50,8 +50,12 @@ def random_params(key, num_states: int, emission_dim: int, *, dtype=jnp.float64,
         num_states, emission_dim: ``Q`` and ``D``.
         spread: means are drawn from ``N(0, spread^2)``; standard deviations from ``U[0.5, 1.5]``.
         self_transition: weight of the diagonal of the transition matrix.
+        dtype: of the leaves; default float64 when ``jax_enable_x64`` is on, else float32.
     """
     import numpy as np
+
+    if dtype is None:
+        dtype = jnp.float64 if jax.config.read("jax_enable_x64") else jnp.float32
 
     if isinstance(key, int):
         seed = key
