@@ -85,7 +85,7 @@ def _batch_grad_fisher(params: HMMParams, x, mask):
     ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
     _, _, gamma, r1, counts = jax.vmap(_smooth, in_axes=(None, 0, 0))(params, ll, m)
     occ = jnp.sum(gamma, axis=(0, 1))[:, None]
-    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
+    if not _batched.in_blocks(x.size * x.dtype.itemsize):
         # per-sequence products, then the sum: measured as fast as the flat ones here (C: 15 % faster)
         s1, s2 = (jnp.sum(v, axis=0) for v in jax.vmap(moments_kernel, in_axes=(None, 0, 0, None))(
             params.means, x, gamma, None))

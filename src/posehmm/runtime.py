@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
 import os
 import sys
 
@@ -36,6 +35,8 @@ def tune_malloc(trim_threshold: int = TRIM_THRESHOLD, mmap_threshold: int = MMAP
     """
     if not sys.platform.startswith("linux") or os.environ.get("POSEHMM_DEFAULT_MALLOC") == "1":
         return False
+    import ctypes                            # here, so `import posehmm` stays free of it
+
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):       # not glibc (musl, ...)

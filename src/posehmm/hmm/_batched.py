@@ -1,13 +1,14 @@
 """Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
 
 Each recursion below is written for one sequence (``(T, Q)`` arrays); that code is what ``jit``
-runs unbatched and what every derivative differentiates. Under ``jax.vmap`` a plain per-sequence scan carries ``(N, Q)`` rows and multiplies
-them by the ``(Q, Q)`` transition matrix with a matrix product whose inner dimension is only Q;
-measured on 2 cores that runs at a few GFLOP/s. The batch rules here carry ``(Q, N)`` instead: every
-elementwise operation runs along the batch (contiguous, vectorised) and the transition is one
-``(Q, Q) @ (Q, N)`` product (or, for small batches or per-sequence matrices, Q fused multiply-adds
-of ``(Q, N)`` rows). Measured forward passes, float32, same process: 4-6x faster on
-(N, T, Q) = (64, 256, 10) and (1024, 128, 10), 2.4x on (8, 2048, 20).
+runs unbatched and what every derivative differentiates. Under ``jax.vmap`` a plain per-sequence
+scan carries ``(N, Q)`` rows and multiplies them by the ``(Q, Q)`` transition matrix with a
+matrix product whose inner dimension is only Q; measured on 2 cores that runs at a few GFLOP/s.
+The batch rules here carry ``(Q, N)`` instead: every elementwise operation runs along the batch
+(contiguous, vectorised) and the transition is one ``(Q, Q) @ (Q, N)`` product (or, for small
+batches or per-sequence matrices, Q fused multiply-adds of ``(Q, N)`` rows). Measured forward
+passes, float32, same process: 4-6x faster on (N, T, Q) = (64, 256, 10) and (1024, 128, 10),
+2.4x on (8, 2048, 20).
 
 Derivatives never see the batch rules: :func:`vmap_specialised` wraps each kernel in a
 ``custom_jvp`` whose tangent is the per-sequence code's, so forward, reverse and higher-order
@@ -60,21 +61,31 @@ def vmap_specialised(plain, batched):
 _BLOCK_BYTES = 4 << 20
 
 
+def in_blocks(total_bytes: int) -> bool:
+    """Whether a batch whose batched inputs take ``total_bytes`` is processed in blocks."""
+    return total_bytes > 2 * _BLOCK_BYTES
+
+
+def block_items(item_bytes: int) -> int:
+    """Items (sequences) per block when each takes ``item_bytes``."""
+    return max(1, _BLOCK_BYTES // max(item_bytes, 1))
+
+
 def vmap_in_blocks(fn, n: int, in_batched, *args):
     """``jax.vmap(fn)`` over the ``n`` items of the batched ``args`` (arrays or ``None``; ``in_batched``
-    as a ``custom_vmap`` rule receives it), computed a block of items at a time when the batched inputs are large, so no
-    temporary of ``fn`` ever spans the whole batch. Every output gets a leading axis of size ``n``.
+    as a ``custom_vmap`` rule receives it), computed a block of items at a time when the batched
+    inputs are large, so no temporary of ``fn`` ever spans the whole batch. Every output gets a
+    leading axis of size ``n``.
 
     The last block is shifted back to end at ``n`` (it recomputes, and rewrites with the same
     values, a few items of the previous block) so all blocks have one shape and no input is copied.
     """
     axes = [0 if (a is not None and ib) else None for a, ib in zip(args, in_batched)]
     per_item = sum(a.size * a.dtype.itemsize for a, ax in zip(args, axes) if ax is not None) // max(n, 1)
-    block_bytes = _BLOCK_BYTES
     batched_fn = lambda size: jax.vmap(fn, in_axes=axes, axis_size=size)
-    if n * per_item <= 2 * block_bytes:
+    if not in_blocks(n * per_item):
         return batched_fn(n)(*args)
-    bs = max(1, block_bytes // max(per_item, 1))
+    bs = block_items(per_item)
     nb = -(-n // bs)
 
     def take(start):
@@ -150,8 +161,9 @@ def _forward_plain(a, phi0, ll, m):
 
 
 def _forward_scan_t(trans, phi0_t, ll, m_t):
-    """The forward scan in the batch layout: ``ll (N, T, Q)``, ``phi0_t (Q, N)``, ``m_t (T, N)``; ``trans(u)`` applies the transition to
-    ``(Q, N)``. Returns ``(phis, alphas, lik_t)`` in ``(T, Q, N)``, ``log_c (T, N)`` and ``phi_last``."""
+    """The forward scan in the batch layout: ``ll (N, T, Q)``, ``phi0_t (Q, N)``, ``m_t (T, N)``;
+    ``trans(u)`` applies the transition to ``(Q, N)``. Returns ``phis``, ``alphas`` and ``lik_t`` in
+    ``(T, Q, N)``, ``log_c (T, N)`` and ``phi_last (Q, N)``."""
     lik, shift = lik_ratios(ll)            # in the (N, T, Q) layout: a contiguous max over Q
     lik_t, shift = jnp.transpose(lik, (1, 2, 0)), shift.T              # (T, Q, N), (T, N)
 
@@ -285,9 +297,8 @@ smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 # max per pair of states, and the traceback recomputes the one back-pointer it follows,
 # argmax_i delta_t(i) + log A[i, s_{t+1}], from the same stored values with the same operations,
 # so it picks exactly the maximiser the recursion maximised over (the first one on ties, like
-# argmax). Both passes are chains of
-# elementwise operations over rows, which XLA vectorises; a (variadic) argmax reduction inside the
-# scan was ~7x slower at Q = 40.
+# argmax). Both passes are chains of elementwise operations over rows, which XLA vectorises; a
+# (variadic) argmax reduction inside the scan was ~7x slower at Q = 40.
 
 # Measured, float32, batch rule, ms: Q = 10 (N = 64, T = 256) back-pointers 0.8, recompute 1.6;
 # Q = 20 (N = 8, T = 2048) 2.0 and 1.8; Q = 40 (N = 64, T = 256) 7.9 and 6.4.
@@ -295,10 +306,11 @@ _VITERBI_RECOMPUTE_MIN_STATES = 24
 
 
 def _first_argmax_rows(vals):
-    """``(max, first argmax)`` over axis 0 of ``vals (Q, ...)`` as a chain of elementwise operations."""
+    """``(max, first argmax)`` over the rows ``vals[i]`` (an array's axis 0 or a list of equally shaped
+    arrays) as a chain of elementwise operations; strict ``>`` keeps the first maximiser."""
     best = vals[0]
     arg = jnp.zeros(best.shape, jnp.int32)
-    for i in range(1, vals.shape[0]):
+    for i in range(1, len(vals)):
         better = vals[i] > best
         best = jnp.where(better, vals[i], best)
         arg = jnp.where(better, jnp.int32(i), arg)
@@ -369,13 +381,7 @@ def _viterbi_backs_plain(log_a, log_pi, ll, m):
 
     def step(delta, inp):
         l_t, valid = inp
-        best = delta[0] + log_a[0]
-        back = jnp.zeros((q,), jnp.int32)
-        for i in range(1, q):
-            cand = delta[i] + log_a[i]
-            better = cand > best
-            best = jnp.where(better, cand, best)
-            back = jnp.where(better, jnp.int32(i), back)
+        best, back = _first_argmax_rows([delta[i] + log_a[i] for i in range(q)])
         return jnp.where(valid, best + l_t, delta), jnp.where(valid, back, idx)
 
     delta_last, backs = lax.scan(step, delta0, (ll[1:], m[1:]))
@@ -402,13 +408,7 @@ def _viterbi_backs_batched(n, in_b, log_a, log_pi, ll, m):
 
     def step(delta, inp):
         l_t, valid = inp
-        best = delta[0][None] + rows[0]
-        back = jnp.zeros((q, n), jnp.int32)
-        for i in range(1, q):
-            cand = delta[i][None] + rows[i]
-            better = cand > best
-            best = jnp.where(better, cand, best)
-            back = jnp.where(better, jnp.int32(i), back)
+        best, back = _first_argmax_rows([jnp.broadcast_to(delta[i][None] + rows[i], (q, n)) for i in range(q)])
         return jnp.where(valid[None], best + l_t, delta), jnp.where(valid[None], back, idx)
 
     delta_last, backs = lax.scan(step, delta0_t, (ll_t, m_t))           # backs (T-1, Q, N)

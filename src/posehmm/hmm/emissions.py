@@ -75,9 +75,9 @@ def batch_moments(means, x, gamma):
     def flat(xb, gb):
         return _moments_plain(means, xb.reshape(-1, d), gb.reshape(-1, q), None)
 
-    if x.size * x.dtype.itemsize <= 2 * _batched._BLOCK_BYTES:
+    if not _batched.in_blocks(x.size * x.dtype.itemsize):
         return flat(x, gamma)
-    bs = max(1, _batched._BLOCK_BYTES // (x.size // n * x.dtype.itemsize))
+    bs = _batched.block_items(x.size // n * x.dtype.itemsize)
 
     def block(i, acc):
         start = jnp.minimum(i * bs, n - bs)
