@@ -13,19 +13,21 @@ from .params import HMMParams
 
 @partial(jax.jit, static_argnames="num_timesteps")
 def _sample(key, params: HMMParams, num_timesteps: int):
-    k0, kz, kx = jax.random.split(key, 3)
+    # One uniform draw for the states and one normal draw for the noise: a random-number call inside
+    # the scan would compile the generator into the loop body (about 1 s of compile per shape).
+    ku, kx = jax.random.split(key)
     dtype = jnp.result_type(params.means)
-    with jax.numpy_dtype_promotion("standard"):
-        log_pi = jnp.log(params.initial_probs)
-        log_a = jnp.log(params.transition_matrix)
-    z0 = jax.random.categorical(k0, log_pi)
+    u = jax.random.uniform(ku, (num_timesteps,), dtype)
+    cdf_pi = jnp.cumsum(params.initial_probs)[:-1]
+    cdf_a = jnp.cumsum(params.transition_matrix, axis=-1)[:, :-1]
+    z0 = jnp.sum(cdf_pi <= u[0]).astype(jnp.int32)
 
-    def step(z, k):
-        z_next = jax.random.categorical(k, log_a[z])
+    def step(z, u_t):
+        z_next = jnp.sum(cdf_a[z] <= u_t).astype(jnp.int32)
         return z_next, z_next
 
-    _, zs = lax.scan(step, z0, jax.random.split(kz, num_timesteps - 1))
-    states = jnp.concatenate([z0[None], zs]).astype(jnp.int32)
+    _, zs = lax.scan(step, z0, u[1:])
+    states = jnp.concatenate([z0[None], zs])
     eps = jax.random.normal(kx, (num_timesteps, params.means.shape[-1]), dtype)
     x = params.means[states] + jnp.exp(params.log_sigma[states]) * eps
     return states, x
