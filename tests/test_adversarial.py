@@ -43,6 +43,7 @@ def _tiny_hyper(dtype=jnp.float64) -> HHMMHyper:
 # Sampler and closed-form scores
 
 
+@pytest.mark.slow
 def test_sampler_moments_match_the_prior():
     hyper = _tiny_hyper()._replace(concentration=jnp.array([[0.4, 1.5], [2.0, 30.0]]))
     gen = G.to_unconstrained(hyper)
@@ -171,6 +172,7 @@ def mc_gradients():
     return gen, (value, exact), _mc_gradients(jax.random.PRNGKey(7), gen)
 
 
+@pytest.mark.slow
 def test_oracle_matches_finite_differences_and_brute_force_mc(mc_gradients):
     gen, (value, exact), _ = mc_gradients
     # The quadrature has converged (24 vs 40 nodes) and agrees with plain Monte Carlo of L.
@@ -293,6 +295,7 @@ def _distance(hyper, truth) -> float:
 FAST = dict(batch_size=8, discriminator_states=2, em_iters=5)
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted_run(synthetic, tmp_path):
     _, seqs, start = synthetic
     full, info_full = adv.fit_adversarial(seqs, start, seed=4, epochs=4, **FAST)
@@ -334,6 +337,7 @@ def _train_and_check(synthetic, epochs, min_gain):
     return hyper, info
 
 
+@pytest.mark.slow
 def test_synthetic_truth_is_approached(synthetic):
     # 60 epochs of 3 steps: fast once the step is compiled (shared with the resume test).
     hyper, _ = _train_and_check(synthetic, epochs=60, min_gain=1.0)

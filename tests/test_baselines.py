@@ -56,9 +56,8 @@ SMALL = {
     "gpdm": lambda: GPDM(num_iters=60, recon_iters=40, seed=0),
 }
 # The learning tests compile each model's training and inference programs (seconds each on 2 CPU
-# cores), so only the CRBM's runs in the default suite.
-LEARN = [pytest.param("crbm"), pytest.param("erd", marks=pytest.mark.slow),
-         pytest.param("gpdm", marks=pytest.mark.slow)]
+# cores), so they run with the slow tests (`-m slow`, which CI runs too).
+LEARN = [pytest.param(n, marks=pytest.mark.slow) for n in ("crbm", "erd", "gpdm")]
 
 
 @pytest.fixture(scope="module")
@@ -145,6 +144,7 @@ def test_crbm_past_windows_order_newest_first():
 # --------------------------------------------------------------------------- ERD oracle
 
 
+@pytest.mark.slow
 def test_erd_loss_gradient_matches_finite_differences():
     rng = np.random.default_rng(2)
     net = erd_mod.init_erd_net(rng, 2, (3,), 3, 2, (3,), np.float64)
@@ -182,6 +182,7 @@ def _tiny_gpdm(rng, lengths=(3, 4), d_obs=2, d=2):
     return params, y, jnp.asarray(ins), jnp.asarray(outs), jnp.asarray(firsts)
 
 
+@pytest.mark.slow
 def test_gpdm_objective_equals_gaussian_log_densities():
     """L = -sum log N(y_col | 0, K_Y) - λ sum log N(x_out col | 0, K_X) + ½|x_1|² + priors, up to constants."""
     rng = np.random.default_rng(3)

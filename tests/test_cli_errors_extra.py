@@ -19,7 +19,8 @@ def hmm_file(tmp_path_factory):
     return path
 
 
-@pytest.mark.parametrize("flags, name", [(["--mc", "3"], "--mc"), (["--no-adapt"], "--no-adapt")])
+@pytest.mark.parametrize("flags, name", [(["--mc", "3"], "--mc"),
+                                         pytest.param(["--no-adapt"], "--no-adapt", marks=pytest.mark.slow)])
 def test_score_refuses_prior_flags_on_a_plain_hmm(hmm_file, capsys, flags, name):
     rc = main(["score", "--model", str(hmm_file), *flags, "demo"])
     err = capsys.readouterr().err.strip().splitlines()

@@ -26,6 +26,7 @@ def walking_files(data_root):
     return [d / f"{t}.amc" for t in WALK]
 
 
+@pytest.mark.slow
 def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root, walking_fit):
     rc, out, err, model, files = walking_fit         # fit 35_01-35_10 --states 5 --seed 1 --json
     assert files == walking_files(data_root)

@@ -73,6 +73,7 @@ def test_logit_is_scaled_log_likelihood_ratio(batch):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_hmm_pair_gradient_matches_autodiff(batch):
     pair, xr, mr, xf, mf = batch
     grads, stats = _loss_and_grad(pair, xr, mr, xf, mf)
@@ -110,6 +111,7 @@ def test_single_sequence_gradient_matches_finite_differences(batch):
         np.testing.assert_allclose(got, fd, rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_hmm_pair_nonfinite_sample_is_skipped(batch):
     pair, xr, mr, xf, mf = batch
     bad = np.array(xf)
@@ -123,6 +125,7 @@ def test_hmm_pair_nonfinite_sample_is_skipped(batch):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_init_hmm_pair_fits_real_data():
     rng = np.random.default_rng(0)
     # (24, 16, 1) with 2 states: the shapes of the synthetic training tests (one EM compile).

@@ -313,7 +313,7 @@ def test_em_increases_likelihood_and_recovers_parameters():
                                np.asarray(truth.transition_matrix)[np.ix_(ref, ref)], atol=0.05)
 
 
-@pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-9), (jnp.float32, 2e-6)])
+@pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-9), pytest.param(jnp.float32, 2e-6, marks=pytest.mark.slow)])
 def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
     """The batch EM step (flat moment products over N*T frames) equals the M-step of the summed
     per-sequence E-step statistics, on a ragged batch with an offset of 100 (float32 included; the
@@ -329,9 +329,14 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
     x = jnp.asarray(np.where(mask[..., None], rng.standard_normal((n, t, d)) + 100.0, 0.0), dtype)
     centre, mv = jnp.asarray(np.asarray(x)[mask].mean(0), dtype), jnp.asarray(1e-3, dtype)
     new, ll = em.em_step(params, x, jnp.asarray(mask), centre, mv)
-    stats = em.batch_e_step(params, x, jnp.asarray(mask), None, centre)
-    total = jax.tree_util.tree_map(lambda s: jnp.sum(s, axis=0), stats)
-    ref = em.m_step(total, centre, mv, params)
+
+    @jax.jit
+    def reference(params, x, mask):
+        stats = em.batch_e_step(params, x, mask, None, centre)
+        total = jax.tree_util.tree_map(lambda s: jnp.sum(s, axis=0), stats)
+        return total, em.m_step(total, centre, mv, params)
+
+    total, ref = reference(params, x, jnp.asarray(mask))
     np.testing.assert_allclose(float(ll), float(total.log_likelihood), rtol=rtol)
     for a, b in zip(new, ref):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol)
@@ -357,6 +362,7 @@ def test_impossible_frame_stays_finite():
     assert -800 < float(post.log_likelihood) < -600
 
 
+@pytest.mark.slow
 def test_em_step_and_gradient_hold_no_second_copy_of_the_data():
     """The E-step statistics and the Fisher gradient reuse the emission's data and squares (float64:
     no centring). XLA still duplicates the cheap square into its two consumers (the emission's and
@@ -380,19 +386,9 @@ def test_em_step_and_gradient_hold_no_second_copy_of_the_data():
         assert temp <= 2.5 * x_bytes, temp / x_bytes
 
 
-@pytest.mark.parametrize("n, per_sequence_params", [(5, False), (40, False), (6, True)])
-def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
-    """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
-    the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
-    per-sequence matrices. Each must equal the per-sequence scans, run here one sequence at a time by
-    ``lax.map``, on a ragged batch with a forbidden transition; and derivatives must be unchanged."""
-    from functools import partial
-
-    from posehmm.gradients import loglik_grad
-    from posehmm.hmm._batched import _MATMUL_MIN_BATCH
-
-    assert (n >= _MATMUL_MIN_BATCH) == (n == 40)
-    q, d, t = 3, 2, 17
+def _ragged_batch(n, per_sequence_params, q=3, d=2, t=17):
+    """A ragged batch of n sequences with a forbidden transition 0 -> 2: ``(params, x, mask)``, params
+    stacked per sequence (leading axis n) when ``per_sequence_params``."""
     each = [hmm.random_params(jax.random.PRNGKey(11 + i), q, d, dtype=jnp.float64)
             for i in range(n if per_sequence_params else 1)]
     ps = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *each)
@@ -404,19 +400,30 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
     lengths[0] = t
     p0 = jax.tree_util.tree_map(lambda v: v[0], ps)
     x, mask = hmm.pad_batch([_data(int(s), p0, int(ln)) for s, ln in enumerate(lengths)])
+    return params, x, mask
+
+
+@pytest.mark.parametrize("n, per_sequence_params", [(5, False), pytest.param(40, False, marks=pytest.mark.slow),
+                                                    pytest.param(6, True, marks=pytest.mark.slow)])
+def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
+    """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
+    the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
+    per-sequence matrices. Each must equal the per-sequence scans, run one sequence at a time, on a
+    ragged batch with a forbidden transition."""
+    from posehmm.hmm._batched import _MATMUL_MIN_BATCH
+
+    assert (n >= _MATMUL_MIN_BATCH) == (n == 40)
+    params, x, mask = _ragged_batch(n, per_sequence_params)
     pax = 0 if per_sequence_params else None
 
     def both(fn):
-        """``fn(params, x, mask)`` vmapped (batch rules) and ``lax.map``-ped (one sequence at a time)."""
+        """``fn(params, x, mask)`` vmapped (batch rules) and called one sequence at a time (the
+        per-sequence program, one compile for all three batches), stacked."""
         batched = jax.jit(jax.vmap(fn, in_axes=(pax, 0, 0)))(params, x, mask)
-        if per_sequence_params:
-            single = jax.lax.map(lambda a: fn(*a), (params, x, mask))
-        else:
-            single = jax.lax.map(lambda a: fn(params, *a), (x, mask))
+        p_i = ((lambda i: jax.tree_util.tree_map(lambda v: v[i], params)) if per_sequence_params
+               else (lambda i: params))
+        single = jax.tree_util.tree_map(lambda *v: np.stack(v), *[fn(p_i(i), x[i], mask[i]) for i in range(n)])
         return batched, single
-
-    def grad_of_total(p, xx):
-        return jnp.sum(jax.vmap(hmm.log_likelihood, in_axes=(pax, 0, 0))(p, xx, mask))
 
     # (the Fisher gradient is the smoother plus the moments kernel: tests/test_gradients.py)
     checks = {
@@ -431,23 +438,40 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
             else:
                 np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-11, atol=1e-12, err_msg=name)
     assert np.all(np.asarray(checks["viterbi"][0][0])[~mask] == -1)
-    if n != 5:
-        return
-    # reverse mode through the vmapped likelihood (batch rule in the primal) against finite differences
-    np.testing.assert_allclose(np.asarray(jax.vmap(partial(loglik_grad, method="autodiff"), in_axes=(None, 0, 0))(
-        params, x, mask).means), np.asarray(jax.vmap(partial(loglik_grad, method="fisher"), in_axes=(None, 0, 0))(
-            params, x, mask).means), rtol=1e-8, atol=1e-10)
-    gp, gx = jax.grad(grad_of_total, argnums=(0, 1))(params, jnp.asarray(x))
-    # forward mode and second order through the batch rule: jvp = <grad, v>; the Hessian is symmetric
+
+
+@pytest.mark.slow
+def test_derivatives_through_batch_rules():
+    """Reverse mode, forward mode and second order through the vmapped scans (batch rule in the
+    primal, per-sequence code in the tangent): autodiff = Fisher gradient = finite differences,
+    jvp = <grad, v>, a symmetric Hessian whose column matches differences of the gradient."""
+    from functools import partial
+
+    from posehmm.gradients import loglik_grad
+
+    params, x, mask = _ragged_batch(5, False)
+    q, d = params.means.shape
+
+    @jax.jit
+    def total(p, xx):
+        return jnp.sum(jax.vmap(hmm.log_likelihood, in_axes=(None, 0, 0))(p, xx, mask))
+
+    def total_of_means(mu):
+        return total(params._replace(means=mu), x)
+
+    grads = jax.jit(lambda p: [jax.vmap(partial(loglik_grad, method=m), in_axes=(None, 0, 0))(p, x, mask).means
+                               for m in ("autodiff", "fisher")])(params)
+    np.testing.assert_allclose(np.asarray(grads[0]), np.asarray(grads[1]), rtol=1e-8, atol=1e-10)
+    gp, gx = jax.jit(jax.grad(total, argnums=(0, 1)))(params, jnp.asarray(x))
     v = jnp.asarray(np.random.default_rng(0).standard_normal(params.means.shape))
-    jv = jax.jvp(lambda mu: grad_of_total(params._replace(means=mu), x), (params.means,), (v,))[1]
+    jv = jax.jit(lambda mu, v: jax.jvp(total_of_means, (mu,), (v,))[1])(params.means, v)
     np.testing.assert_allclose(float(jv), float(jnp.sum(gp.means * v)), rtol=1e-10)
-    h = jax.hessian(lambda mu: grad_of_total(params._replace(means=mu), x))(params.means).reshape(q * d, q * d)
+    h = jax.jit(jax.hessian(total_of_means))(params.means).reshape(q * d, q * d)
     np.testing.assert_allclose(np.asarray(h), np.asarray(h).T, rtol=1e-9, atol=1e-9)
     e = np.zeros(params.means.shape)
     e.flat[1] = 1e-5
-    col = (jax.grad(grad_of_total)(params._replace(means=params.means + e), x).means
-           - jax.grad(grad_of_total)(params._replace(means=params.means - e), x).means) / 2e-5
+    grad_means = jax.jit(jax.grad(total_of_means))
+    col = (grad_means(params.means + e) - grad_means(params.means - e)) / 2e-5
     np.testing.assert_allclose(np.asarray(h[:, 1]), np.asarray(col).ravel(), rtol=1e-5, atol=1e-5)
     eps = 1e-6
     for leaf_idx, (name, leaf) in enumerate(zip(hmm.HMMParams._fields, params)):
@@ -455,13 +479,13 @@ def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
             continue
         bump = np.zeros(leaf.shape)
         bump.flat[1] = eps
-        up = params._replace(**{name: leaf + bump})
-        dn = params._replace(**{name: leaf - bump})
-        fd = (grad_of_total(up, x) - grad_of_total(dn, x)) / (2 * eps)
+        fd = (total(params._replace(**{name: leaf + bump}), x)
+              - total(params._replace(**{name: leaf - bump}), x)) / (2 * eps)
         np.testing.assert_allclose(float(np.asarray(gp[leaf_idx]).flat[1]), float(fd), rtol=1e-6, atol=1e-6)
     assert np.all(np.asarray(gx)[~mask] == 0.0)
 
 
+@pytest.mark.slow
 def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     """Large batches run the emission and the moments a block of sequences at a time (no (N, T, D)
     temporary). With the block size shrunk to ~3 sequences, 7 sequences take 3 blocks, the last one
@@ -488,19 +512,24 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
         vm = jax.vmap(fn, in_axes=(None, 0, 0))
         assert "dynamic_update_slice" in str(jax.make_jaxpr(vm)(params, x, mask)), name   # blocks taken
         got = jax.jit(vm)(params, x, mask)
-        want = jax.lax.map(lambda a, f=fn: f(params, *a), (x, mask))
+        want = jax.tree_util.tree_map(lambda *v: np.stack(v), *[fn(params, x[i], mask[i]) for i in range(n)])
         for g, w in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-12, atol=1e-12, err_msg=name)
     centre = jnp.mean(x, axis=(0, 1))
     new, ll = em_step(params, x, mask, centre, jnp.asarray(1e-3))
-    stats = jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), batch_e_step(params, x, mask, centre=centre))
-    want = m_step(stats, centre, 1e-3, params)
+
+    @jax.jit
+    def reference(params, x, mask):
+        stats = jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), batch_e_step(params, x, mask, centre=centre))
+        return stats, m_step(stats, centre, 1e-3, params)
+
+    stats, want = reference(params, x, mask)
     np.testing.assert_allclose(float(ll), float(stats.log_likelihood), rtol=1e-12)
     for name, g, w in zip(hmm.HMMParams._fields, new, want):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12, err_msg=name)
 
 
-@pytest.mark.parametrize("per_sequence_params", [False, True])
+@pytest.mark.parametrize("per_sequence_params", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params):
     """Viterbi for Q >= 24 keeps the messages and recomputes each back-pointer in the traceback; it
     must return the stored-back-pointer path exactly, ties included (quantised log-likelihoods and
@@ -519,20 +548,21 @@ def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params)
     lengths = rng.integers(1, t + 1, n)
     mask = jnp.asarray(np.arange(t)[None, :] < lengths[:, None])
     flags = [per_sequence_params, per_sequence_params, True, True]
-    got = B._viterbi_recompute_batched(n, flags, log_a, log_pi, ll, mask)
-    want = B._viterbi_backs_batched(n, flags, log_a, log_pi, ll, mask)
+    got, want = jax.jit(lambda *a: (B._viterbi_recompute_batched(n, flags, *a),
+                                    B._viterbi_backs_batched(n, flags, *a)))(log_a, log_pi, ll, mask)
     np.testing.assert_array_equal(np.asarray(got[0]), np.asarray(want[0]))
     np.testing.assert_array_equal(np.asarray(got[1]), np.asarray(want[1]))
     one = hmm.random_params(jax.random.PRNGKey(4), B._VITERBI_RECOMPUTE_MIN_STATES, 2, dtype=jnp.float64)
     x1 = jnp.asarray(rng.standard_normal((3, 1, 2)))          # T = 1 under the batch rule (no traceback steps)
-    got1 = jax.vmap(hmm.viterbi, in_axes=(None, 0))(one, x1)
+    got1 = jax.jit(jax.vmap(hmm.viterbi, in_axes=(None, 0)))(one, x1)
     for i in range(3):
         want1 = hmm.viterbi(one, x1[i])
         assert int(got1[0][i, 0]) == int(want1[0][0]) and float(got1[1][i]) == float(want1[1])
     pax = 0 if per_sequence_params else None
     for fn in (B._viterbi_recompute_plain, B._viterbi_backs_plain):
-        single = jax.vmap(lambda la, d0, l, mm, f=fn: jax.lax.map(lambda z: f(*z), (la[None], d0[None], l[None], mm[None])),
-                          in_axes=(pax, pax, 0, 0))(log_a, log_pi, ll, mask)
+        single = jax.jit(jax.vmap(
+            lambda la, d0, l, mm, f=fn: jax.lax.map(lambda z: f(*z), (la[None], d0[None], l[None], mm[None])),
+            in_axes=(pax, pax, 0, 0)))(log_a, log_pi, ll, mask)
         np.testing.assert_array_equal(np.asarray(single[0])[:, 0], np.asarray(want[0]))
         np.testing.assert_array_equal(np.asarray(single[1])[:, 0], np.asarray(want[1]))
 

@@ -137,6 +137,7 @@ def fitted_model_file(walking_fit):
     return path
 
 
+@pytest.mark.slow
 def test_evaluate_cli_on_real_files(fitted_model_file, data_root, tmp_path, capsys):
     amc = data_root / "cmu_mocap" / "asf_amc"
     out = tmp_path / "rec.json"
@@ -155,6 +156,7 @@ def test_evaluate_cli_on_real_files(fitted_model_file, data_root, tmp_path, caps
     assert np.isfinite(json.loads(out2.read_text())["per_frame_log_likelihood"])
 
 
+@pytest.mark.slow
 def test_evaluate_cli_bad_input(fitted_model_file, data_root, tmp_path, capsys):
     amc = data_root / "cmu_mocap" / "asf_amc"
     out = str(tmp_path / "x.json")
@@ -201,6 +203,7 @@ def test_baseline_model_files_load_through_models_io(tmp_path):
     assert a["pcc"] > 0.8
 
 
+@pytest.mark.slow
 def test_fit_cli_baseline_method_round_trip(tmp_path, capsys):
     """``posehmm fit --method crbm`` writes a model file that ``posehmm evaluate`` reads."""
     model = tmp_path / "crbm.npz"
@@ -215,6 +218,7 @@ def test_fit_cli_baseline_method_round_trip(tmp_path, capsys):
     assert type(loaded).__name__ == "CRBM" and loaded.preprocessing is not None
 
 
+@pytest.mark.slow
 def test_outputs_are_not_private_and_json_dir_is_rejected(fitted_model_file, data_root, tmp_path, capsys):
     """Atomic writers give files the umask's default mode (not mkstemp's 0600); ``--json DIR`` is
     refused without leaving a temporary file."""

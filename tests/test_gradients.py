@@ -231,7 +231,7 @@ def test_unknown_method_and_bad_input_raise(model):
         loglik_grad(params, bad, method="forward")
 
 
-@pytest.mark.parametrize("blocks", [False, True])
+@pytest.mark.parametrize("blocks", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
     """The batch gradient (one forward-backward; flat moments in blocks of sequences when large)
     equals the sum of the per-sequence gradients, for every method; bad batches raise errors that
@@ -248,7 +248,7 @@ def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
         monkeypatch.setattr(_batched, "_BLOCK_BYTES", 2 * t * d * 8)
     xb, mb = pad_batch(seqs, max_len=t + 2 if blocks else t, dtype=np.float64)
     t = xb.shape[1]
-    per = [loglik_grad(params, s, method="fisher") for s in seqs]
+    per = [loglik_grad(params, xb[i], mb[i], method="fisher") for i in range(n)]   # one program for all rows
     want = [sum(np.asarray(g[k]) for g in per) for k in range(4)]
     for method in ("fisher",) if blocks else METHODS:       # only "fisher" has a batch path of its own
         got = batch_loglik_grad(params, xb, mb, method=method)

@@ -48,6 +48,7 @@ def test_baseline_options_and_seeds_are_validated():
     assert {"crbm", "erd", "gpdm"} <= set(ReproduceConfig().methods)
 
 
+@pytest.mark.slow
 def test_reproduce_puts_baseline_rows_in_every_table(data_root, tmp_path):
     from posehmm.experiments.reproduce import ReproduceConfig, reproduce
 
