@@ -18,12 +18,20 @@ def _sample(key, params: HMMParams, num_timesteps: int):
     ku, kx = jax.random.split(key)
     dtype = jnp.result_type(params.means)
     u = jax.random.uniform(ku, (num_timesteps,), dtype)
-    cdf_pi = jnp.cumsum(params.initial_probs)[:-1]
-    cdf_a = jnp.cumsum(params.transition_matrix, axis=-1)[:, :-1]
-    z0 = jnp.sum(cdf_pi <= u[0]).astype(jnp.int32)
+    q = params.means.shape[0]
+
+    def inverse_cdf(probs):
+        """``(cdf[:-1], last)``: a draw is ``min(#{k: cdf[k] <= u}, last)``, ``last`` the highest state of
+        positive probability (a cumulative sum that rounds below 1 must not reach a zero-probability tail)."""
+        last = q - 1 - jnp.argmax(probs[..., ::-1] > 0, axis=-1)
+        return jnp.cumsum(probs, axis=-1)[..., :-1], last.astype(jnp.int32)
+
+    cdf_pi, last_pi = inverse_cdf(params.initial_probs)
+    cdf_a, last_a = inverse_cdf(params.transition_matrix)
+    z0 = jnp.minimum(jnp.sum(cdf_pi <= u[0]).astype(jnp.int32), last_pi)
 
     def step(z, u_t):
-        z_next = jnp.sum(cdf_a[z] <= u_t).astype(jnp.int32)
+        z_next = jnp.minimum(jnp.sum(cdf_a[z] <= u_t).astype(jnp.int32), last_a[z])
         return z_next, z_next
 
     _, zs = lax.scan(step, z0, u[1:])
