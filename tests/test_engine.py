@@ -235,6 +235,27 @@ def test_sampler_path_frequencies():
     assert stats.kstest(r, "norm").pvalue > 1e-4
 
 
+def test_sampler_never_draws_zero_probability_states(monkeypatch):
+    """States and transitions of probability zero (in the middle and at the end of a row) are never
+    drawn, the others at their probabilities (chi-square per row, failure rate 1e-4 each); and a
+    uniform of 1 - ulp, where the cumulative sum may round up to the row's total, lands on the row's
+    last state of positive probability, not on its zero-probability tail."""
+    pi = np.array([0.5, 0.0, 0.5, 0.0])
+    a = np.array([[0.2, 0.0, 0.8, 0.0], [0.25, 0.25, 0.25, 0.25], [0.6, 0.0, 0.4, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    params = hmm.HMMParams(jnp.asarray(pi), jnp.asarray(a), jnp.zeros((4, 1)), jnp.zeros((4, 1)))
+    z = np.asarray(hmm.sample(jax.random.PRNGKey(3), params, 20_000)[0])
+    assert z.dtype == np.int32 and set(np.unique(z)) == {0, 2}
+    for i in (0, 2):
+        nxt = z[1:][z[:-1] == i]
+        counts = np.array([np.sum(nxt == 0), np.sum(nxt == 2)])
+        expected = a[i, [0, 2]] * nxt.size
+        assert ((counts - expected) ** 2 / expected).sum() < stats.chi2.ppf(1 - 1e-4, df=1)
+    top = jnp.nextafter(jnp.asarray(1.0), jnp.asarray(0.0))
+    monkeypatch.setattr(jax.random, "uniform", lambda key, shape, dtype, *a, **k: jnp.full(shape, top, dtype))
+    z = np.asarray(hmm.sample(jax.random.PRNGKey(0), params, 3)[0])    # a new length: traced with the patch
+    np.testing.assert_array_equal(z, [2, 2, 2])
+
+
 def test_sampling_is_deterministic_under_key():
     params = _params(11, 2, 1)          # the shapes of test_sampler_path_frequencies: no new compile
     a = hmm.sample(jax.random.PRNGKey(7), params, 20_000)
@@ -403,8 +424,7 @@ def _ragged_batch(n, per_sequence_params, q=3, d=2, t=17):
     return params, x, mask
 
 
-@pytest.mark.parametrize("n, per_sequence_params", [(5, False), pytest.param(40, False, marks=pytest.mark.slow),
-                                                    pytest.param(6, True, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("n, per_sequence_params", [(5, False), (40, False), pytest.param(6, True, marks=pytest.mark.slow)])
 def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
     """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
     the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for

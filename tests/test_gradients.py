@@ -248,7 +248,9 @@ def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
         monkeypatch.setattr(_batched, "_BLOCK_BYTES", 2 * t * d * 8)
     xb, mb = pad_batch(seqs, max_len=t + 2 if blocks else t, dtype=np.float64)
     t = xb.shape[1]
-    per = [loglik_grad(params, xb[i], mb[i], method="fisher") for i in range(n)]   # one program for all rows
+    # per-sequence references on the padded rows: one program for all rows (that padding changes
+    # nothing is test_padded_batch_equals_per_sequence's)
+    per = [loglik_grad(params, xb[i], mb[i], method="fisher") for i in range(n)]
     want = [sum(np.asarray(g[k]) for g in per) for k in range(4)]
     for method in ("fisher",) if blocks else METHODS:       # only "fisher" has a batch path of its own
         got = batch_loglik_grad(params, xb, mb, method=method)
