@@ -334,6 +334,16 @@ def test_em_increases_likelihood_and_recovers_parameters():
                                np.asarray(truth.transition_matrix)[np.ix_(ref, ref)], atol=0.05)
 
 
+@jax.jit
+def _summed_em_reference(params, x, mask, centre, min_variance):
+    """``(summed statistics, M-step)`` of the per-sequence E-steps of a batch: the oracle for the
+    batch EM step (one compiled program per shape)."""
+    from posehmm.learn import em
+
+    stats = jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), em.batch_e_step(params, x, mask, None, centre))
+    return stats, em.m_step(stats, centre, min_variance, params)
+
+
 @pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-9), pytest.param(jnp.float32, 2e-6, marks=pytest.mark.slow)])
 def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
     """The batch EM step (flat moment products over N*T frames) equals the M-step of the summed
@@ -350,14 +360,7 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
     x = jnp.asarray(np.where(mask[..., None], rng.standard_normal((n, t, d)) + 100.0, 0.0), dtype)
     centre, mv = jnp.asarray(np.asarray(x)[mask].mean(0), dtype), jnp.asarray(1e-3, dtype)
     new, ll = em.em_step(params, x, jnp.asarray(mask), centre, mv)
-
-    @jax.jit
-    def reference(params, x, mask):
-        stats = em.batch_e_step(params, x, mask, None, centre)
-        total = jax.tree_util.tree_map(lambda s: jnp.sum(s, axis=0), stats)
-        return total, em.m_step(total, centre, mv, params)
-
-    total, ref = reference(params, x, jnp.asarray(mask))
+    total, ref = _summed_em_reference(params, x, jnp.asarray(mask), centre, mv)
     np.testing.assert_allclose(float(ll), float(total.log_likelihood), rtol=rtol)
     for a, b in zip(new, ref):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol)
@@ -513,7 +516,7 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     per-sequence computation. (Shapes unique to this test, so no cached program skips the blocks.)"""
     from posehmm.gradients import loglik_grad
     from posehmm.hmm import _batched
-    from posehmm.learn.em import batch_e_step, em_step, m_step
+    from posehmm.learn.em import em_step
 
     q, d, t, n = 3, 5, 19, 7
     params = _params(21, q, d)
@@ -537,13 +540,7 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-12, atol=1e-12, err_msg=name)
     centre = jnp.mean(x, axis=(0, 1))
     new, ll = em_step(params, x, mask, centre, jnp.asarray(1e-3))
-
-    @jax.jit
-    def reference(params, x, mask):
-        stats = jax.tree_util.tree_map(lambda v: jnp.sum(v, axis=0), batch_e_step(params, x, mask, centre=centre))
-        return stats, m_step(stats, centre, 1e-3, params)
-
-    stats, want = reference(params, x, mask)
+    stats, want = _summed_em_reference(params, x, mask, centre, jnp.asarray(1e-3))
     np.testing.assert_allclose(float(ll), float(stats.log_likelihood), rtol=1e-12)
     for name, g, w in zip(hmm.HMMParams._fields, new, want):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12, err_msg=name)

@@ -11,6 +11,23 @@ from jax import lax
 from .params import HMMParams
 
 
+def inverse_cdf_table(probs):
+    """``(cdf[..., :-1], total, last)`` of the rows (last axis) of ``probs``, for :func:`inverse_cdf_draw`.
+    ``total`` renormalises rows that sum to 1 only within rounding; ``last``, the highest state of
+    positive probability, keeps a draw off a zero-probability tail when the cumulative sum rounds
+    below the total."""
+    cdf = jnp.cumsum(probs, axis=-1)
+    last = probs.shape[-1] - 1 - jnp.argmax(probs[..., ::-1] > 0, axis=-1)
+    return cdf[..., :-1], cdf[..., -1], last.astype(jnp.int32)
+
+
+def inverse_cdf_draw(table, u):
+    """The state ``k`` with ``cdf[k-1] <= u * total < cdf[k]`` for each row of an
+    :func:`inverse_cdf_table`, ``u`` uniform in [0, 1) with the table's leading shape; int32."""
+    cdf, total, last = table
+    return jnp.minimum(jnp.sum(cdf <= (u * total)[..., None], axis=-1).astype(jnp.int32), last)
+
+
 @partial(jax.jit, static_argnames="num_timesteps")
 def _sample(key, params: HMMParams, num_timesteps: int):
     # States by inverse CDF on one uniform draw made before the scan: a random-number call inside
@@ -20,27 +37,11 @@ def _sample(key, params: HMMParams, num_timesteps: int):
     with jax.numpy_dtype_promotion("standard"):     # probabilities in at least float32, whatever the means
         pdt = jnp.promote_types(jnp.result_type(params.initial_probs, params.transition_matrix), jnp.float32)
     u = jax.random.uniform(ku, (num_timesteps,), pdt)
-    q = params.means.shape[0]
-
-    def inverse_cdf(probs):
-        """``(cdf[..., :-1], total, last)`` of rows of ``probs``: a draw is
-        ``min(#{k: cdf[k] <= u * total}, last)``. Scaling by the row's total renormalises rows that sum
-        to 1 only within rounding; ``last``, the highest state of positive probability, keeps a draw
-        off a zero-probability tail when the cumulative sum rounds below the total."""
-        probs = probs.astype(pdt)
-        cdf = jnp.cumsum(probs, axis=-1)
-        last = q - 1 - jnp.argmax(probs[..., ::-1] > 0, axis=-1)
-        return cdf[..., :-1], cdf[..., -1], last.astype(jnp.int32)
-
-    def draw(cdf, total, last, u_t):
-        return jnp.minimum(jnp.sum(cdf <= u_t * total).astype(jnp.int32), last)
-
-    pi_rows = inverse_cdf(params.initial_probs)
-    a_rows = inverse_cdf(params.transition_matrix)
-    z0 = draw(*pi_rows, u[0])
+    a_rows = inverse_cdf_table(params.transition_matrix.astype(pdt))
+    z0 = inverse_cdf_draw(inverse_cdf_table(params.initial_probs.astype(pdt)), u[0])
 
     def step(z, u_t):
-        z_next = draw(*(r[z] for r in a_rows), u_t)
+        z_next = inverse_cdf_draw(tuple(r[z] for r in a_rows), u_t)
         return z_next, z_next
 
     _, zs = lax.scan(step, z0, u[1:])

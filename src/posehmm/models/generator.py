@@ -24,6 +24,7 @@ from jax import lax
 from jax.scipy.special import digamma, gammaln, ndtri
 
 from ..hmm.params import HMMParams
+from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
 from .hyper import HHMMHyper, SequenceParams
 
 __all__ = [
@@ -154,12 +155,6 @@ def _log_gamma_variates(key: jax.Array, shape_param, shape: tuple[int, ...], dty
     return _log_gamma_from_noise(a, z, log_u, jnp.log(u[2 * k:]).reshape(shape))
 
 
-def _categorical_inverse_cdf(probs, u):
-    """Index ``k`` with ``cdf[k-1] <= u < cdf[k]`` along the last axis (``u`` broadcast)."""
-    cdf = jnp.cumsum(probs, axis=-1)[..., :-1]
-    return jnp.sum(cdf <= u[..., None], axis=-1).astype(jnp.int32)
-
-
 def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timesteps: int) -> GeneratedBatch:
     dtype = jnp.result_type(gen.prior_means)
     n, t = num_sequences, num_timesteps
@@ -188,11 +183,12 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
     # States by inverse CDF on pre-drawn uniforms: no random-number generation inside the scan.
     u = offs["state_u"].reshape(t, n)
     a = jnp.exp(log_a)
-    z0 = _categorical_inverse_cdf(jax.nn.softmax(gen.initial_logits), u[0])
+    z0 = inverse_cdf_draw(inverse_cdf_table(jax.nn.softmax(gen.initial_logits)), u[0])
+    a_rows = inverse_cdf_table(a)                       # every row of every sequence once, not per step
     rows = jnp.arange(n)
 
     def step(z, u_t):
-        z_next = _categorical_inverse_cdf(a[rows, z], u_t)
+        z_next = inverse_cdf_draw(tuple(r[rows, z] for r in a_rows), u_t)
         return z_next, z_next
 
     _, zs = lax.scan(step, z0, u[1:])
