@@ -53,3 +53,14 @@ def walking_fit(data_root, tmp_path_factory):
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = main(["fit", *(str(f) for f in files), "--states", "5", "--out", str(model), "--seed", "1", "--json"])
     return rc, out.getvalue(), err.getvalue(), model, files
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``pytest -n`` (``--dist loadgroup``, set in pyproject.toml), the tests of a module that
+    use one of its module- or session-scoped fixtures run in one worker, so that fixture (a model
+    fit, its compiled programs) is built once rather than once per worker. Other tests are spread
+    one by one."""
+    for item in items:
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        if any(d[-1].scope in ("module", "session") and d[-1].argname != "data_root" for d in defs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

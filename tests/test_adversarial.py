@@ -80,6 +80,7 @@ def test_sampler_moments_match_the_prior():
     assert abs(std.mean()) < Z_MAX / np.sqrt(std.size) and abs(std.var() - 1) < Z_MAX * np.sqrt(2 / std.size)
 
 
+@pytest.mark.slow
 def test_unconstrained_round_trip_and_sample_hhmm_shapes():
     hyper = _tiny_hyper()
     back = G.to_hyper(G.to_unconstrained(hyper))
@@ -92,6 +93,7 @@ def test_unconstrained_round_trip_and_sample_hhmm_shapes():
         G.sample_hhmm(jax.random.PRNGKey(0), hyper, 3, 0)
 
 
+@pytest.mark.slow
 def test_prior_scores_match_autodiff():
     gen = G.to_unconstrained(_tiny_hyper())
     out = G.sample_batch(jax.random.PRNGKey(1), gen, N_MANY, T_TINY)
@@ -194,6 +196,7 @@ def test_oracle_matches_finite_differences_and_brute_force_mc(mc_gradients):
         np.testing.assert_allclose(float(getattr(exact, field)[idx]), fd, rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("estimator", adv.ESTIMATORS)
 def test_generator_gradient_is_unbiased(mc_gradients, estimator):
     gen, (_, exact), grads = mc_gradients
@@ -211,6 +214,7 @@ def test_generator_gradient_is_unbiased(mc_gradients, estimator):
     assert powered >= 8
 
 
+@pytest.mark.slow
 def test_reparameterised_estimators_have_lower_variance(mc_gradients):
     # On this model (s0 comparable to sigma); not a general law: with a tight prior (small s0) the
     # prior score beats the likelihood score and "reparam" is the noisier one (bench_adversarial.py).
@@ -231,6 +235,7 @@ def _set(a, *updates):
     return a
 
 
+@pytest.mark.slow
 def test_nonfinite_sample_is_skipped_not_poisoning():
     gen = G.to_unconstrained(_tiny_hyper())
     full = G.sample_batch(jax.random.PRNGKey(5), gen, N_MANY, T_TINY)

@@ -208,6 +208,7 @@ def test_gpdm_objective_equals_gaussian_log_densities():
     np.testing.assert_allclose(got, expected, rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_gpdm_objective_gradient_matches_finite_differences():
     rng = np.random.default_rng(4)
     params, y, ins, outs, firsts = _tiny_gpdm(rng)

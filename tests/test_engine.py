@@ -106,8 +106,9 @@ def _hmmlearn_model(params):
     return m
 
 
-# The first case is long (the shapes of test_long_sequence_finite_and_chunked, so their programs are shared).
-@pytest.mark.parametrize("q,d,t,seed", [(4, 3, 100_000, 0), (7, 5, 150, 1)])
+# The first case is long (the shapes of test_long_sequence_finite_and_chunked, so their programs are shared);
+# the second has Q >= 24 states, so its Viterbi is the recomputed-back-pointer form (hmm._batched).
+@pytest.mark.parametrize("q,d,t,seed", [(4, 3, 100_000, 0), (25, 5, 150, 1)])
 def test_hmmlearn_oracle(q, d, t, seed):
     params = _params(seed, q, d)
     x = np.asarray(_data(seed, params, t))
@@ -427,7 +428,8 @@ def _ragged_batch(n, per_sequence_params, q=3, d=2, t=17):
     return params, x, mask
 
 
-@pytest.mark.parametrize("n, per_sequence_params", [(5, False), (40, False), pytest.param(6, True, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("n, per_sequence_params", [pytest.param(5, False, marks=pytest.mark.slow), (40, False),
+                                                     pytest.param(6, True, marks=pytest.mark.slow)])
 def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
     """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
     the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
@@ -546,7 +548,8 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-10, atol=1e-12, err_msg=name)
 
 
-@pytest.mark.parametrize("per_sequence_params", [pytest.param(False, marks=pytest.mark.slow), True])
+@pytest.mark.slow
+@pytest.mark.parametrize("per_sequence_params", [False, True])
 def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params):
     """Viterbi for Q >= 24 keeps the messages and recomputes each back-pointer in the traceback; it
     must return the stored-back-pointer path exactly, ties included (quantised log-likelihoods and

@@ -53,6 +53,7 @@ def _draw(model, seed, n, t):
     return out
 
 
+@pytest.mark.slow
 def test_reconstruction_protocol_on_data_from_the_model():
     model = _true_model()
     seqs = _draw(model, 1, 12, T_REC)
@@ -71,6 +72,7 @@ def test_reconstruction_protocol_on_data_from_the_model():
     np.testing.assert_array_equal(rec[obs], seqs[0][obs])
 
 
+@pytest.mark.slow
 def test_likelihood_and_synthesis_protocols():
     model = _true_model()
     seqs = _draw(model, 2, N_LIK, T_LIK)

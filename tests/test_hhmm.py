@@ -86,6 +86,7 @@ def check_recovery(truth, hyper, *, mu_tol, s0_rtol, sigma_rtol, pi_tol, mean_to
     np.testing.assert_allclose(eta.sum(1), eta_t.sum(1), rtol=precision_rtol)
 
 
+@pytest.mark.slow
 def test_recovers_hyperparameters_fast(var_data, fitted):
     # N=40, T=200: ~67 transitions per row. The joint-mode estimator (Minka on shrunk A*_n)
     # over-concentrates eta when rows have few transitions (measured: precision 10 -> 14..24
@@ -108,6 +109,7 @@ def test_recovers_hyperparameters_200_sequences():
                    mean_tol=0.03, precision_rtol=0.35)
 
 
+@pytest.mark.slow
 def test_map_em_objective_is_monotone(var_data, fitted):
     _, train, _ = var_data
     # every Step 3 of the fit
@@ -138,6 +140,7 @@ def test_objective_decrease_warns():
         _check_monotone(np.array([-10.0, -9.0, -9.0 - 1e-13]), 2, np.float64, "test")   # rounding is fine
 
 
+@pytest.mark.slow
 def test_outer_objective_trace_and_info(fitted):
     info = fitted.info
     assert info.method == "hhmm-m" and info.seconds > 0
@@ -148,6 +151,7 @@ def test_outer_objective_trace_and_info(fitted):
     assert summary["iterations"] == info.num_iterations and summary["objective"] == info.objective[-1]
 
 
+@pytest.mark.slow
 def test_deterministic_under_seed_and_no_recompile(var_data, fitted):
     _, train, _ = var_data
     before = map_em_mod._map_em_jit._cache_size()
@@ -157,6 +161,7 @@ def test_deterministic_under_seed_and_no_recompile(var_data, fitted):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_hhmm_beats_hmm_with_per_sequence_variation(var_data, fitted):
     _, train, test = var_data
     hmm = GaussianHMM(num_states=Q, seed=0).fit(train)
@@ -164,6 +169,7 @@ def test_hhmm_beats_hmm_with_per_sequence_variation(var_data, fitted):
     assert h > b + 0.2, (h, b)
 
 
+@pytest.mark.slow
 def test_hhmm_not_worse_without_variation(novar_data):
     _, train, test = novar_data
     model = HHMM(num_states=Q, seed=0).fit(train)
@@ -173,6 +179,7 @@ def test_hhmm_not_worse_without_variation(novar_data):
     assert abs(model.score(test, adapt=False).per_frame_log_likelihood - b) < 0.02
 
 
+@pytest.mark.slow
 def test_score_is_per_frame_and_adapt_zero_is_prior_mean(var_data, fitted):
     _, _, test = var_data
     s = fitted.score(test)
@@ -189,6 +196,7 @@ def test_score_is_per_frame_and_adapt_zero_is_prior_mean(var_data, fitted):
     assert s.per_frame_log_likelihood > fitted.score(test, adapt=False).per_frame_log_likelihood + 0.2
 
 
+@pytest.mark.slow
 def test_monte_carlo_score_matches_point_prior(var_data):
     _, _, test = var_data
     sharp = make_truth(False)._replace(prior_log_scale=jnp.log(jnp.full((Q, D), 1e-6)),
@@ -228,6 +236,7 @@ def test_sample_sequences():
     assert 0.4 < resid.std() < 0.6
 
 
+@pytest.mark.slow
 def test_reconstruct_is_posterior_mean_imputation(var_data, fitted):
     _, _, test = var_data
     obs = [np.ones_like(x, dtype=bool) for x in test]
@@ -304,6 +313,7 @@ def test_bad_input_errors():
         GaussianHMM(num_states=2).sample(jax.random.PRNGKey(0), 1, 5)
 
 
+@pytest.mark.slow
 def test_score_rejects_wrong_dimension(fitted):
     with pytest.raises(ShapeError, match="emission_dim=2"):
         fitted.score([np.zeros((10, 3))])

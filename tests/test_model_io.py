@@ -34,6 +34,7 @@ def models(data):
     return {"hhmm": hhmm, "tied": tied, "hmm": hmm}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["hhmm", "tied", "hmm"])
 def test_save_load_identical_predictions(tmp_path, data, models, name):
     model = models[name]
@@ -63,6 +64,7 @@ def test_save_load_identical_predictions(tmp_path, data, models, name):
     np.testing.assert_allclose(back.info.objective, model.info.objective, rtol=0)
 
 
+@pytest.mark.slow
 def test_metadata_and_no_pickle(tmp_path, models):
     path = tmp_path / "m.npz"
     models["hhmm"].save(path)
@@ -81,6 +83,7 @@ def test_metadata_and_no_pickle(tmp_path, models):
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
+@pytest.mark.slow
 def test_adversarial_kind_shares_the_format(tmp_path, models, data):
     """An HHMM-A learner saves the same HHMMHyper arrays under kind 'hhmm-a' (plus extras)."""
     m = HHMM.from_hyper(models["hhmm"].hyper, kind="hhmm-a", extra={"discriminator_w": np.arange(6.0)},
@@ -103,6 +106,7 @@ def _rewrite_meta(src, dst, **changes):
     np.savez(dst, __metadata__=np.array(json.dumps(meta)), **arrays)
 
 
+@pytest.mark.slow
 def test_bad_files(tmp_path, models):
     good = tmp_path / "good.npz"
     models["hhmm"].save(good)
