@@ -55,11 +55,18 @@ def walking_fit(data_root, tmp_path_factory):
     return rc, out.getvalue(), err.getvalue(), model, files
 
 
+@pytest.hookimpl(tryfirst=True)        # before pytest-xdist's own, which turns "no" into "load"
+def pytest_cmdline_main(config):
+    """``pytest -n N`` without ``--dist`` distributes with ``--dist loadgroup``, which honours the groups
+    set below (an explicit ``--dist`` is kept)."""
+    if getattr(config.option, "numprocesses", None) and getattr(config.option, "dist", "no") == "no":
+        config.option.dist = "loadgroup"
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under ``pytest -n`` (``--dist loadgroup``, set in pyproject.toml), the tests of a module that
-    use one of its module- or session-scoped fixtures run in one worker, so that fixture (a model
-    fit, its compiled programs) is built once rather than once per worker. Other tests are spread
-    one by one."""
+    """Under ``pytest -n`` the tests of a module that use one of its module- or session-scoped
+    fixtures run in one worker, so that fixture (a model fit, its compiled programs) is built once
+    rather than once per worker. Other tests are spread one by one."""
     for item in items:
         defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
         if any(d[-1].scope in ("module", "session") and d[-1].argname != "data_root" for d in defs.values()):
