@@ -58,16 +58,38 @@ def walking_fit(data_root, tmp_path_factory):
 @pytest.hookimpl(tryfirst=True)        # before pytest-xdist's own, which turns "no" into "load"
 def pytest_cmdline_main(config):
     """``pytest -n N`` without ``--dist`` distributes with ``--dist loadgroup``, which honours the groups
-    set below (an explicit ``--dist`` is kept)."""
+    set in :func:`pytest_collection_modifyitems` (an explicit ``--dist`` is kept)."""
     if getattr(config.option, "numprocesses", None) and getattr(config.option, "dist", "no") == "no":
         config.option.dist = "loadgroup"
 
 
+def pytest_configure(config):
+    # The marker is pytest-xdist's; registered here too so --strict-markers accepts it without xdist.
+    config.addinivalue_line("markers", "xdist_group(name): run in the same pytest-xdist worker as the group")
+    if hasattr(config, "workerinput"):
+        # An xdist worker reads --dist from the original command line, not from the hook above, and
+        # reports group names only under loadgroup; other schedulers ignore the names.
+        config.option.loadgroup = True
+
+
+def _shared_fixture_group(item) -> str | None:
+    """The group of a test that uses a module- or session-scoped fixture defined in this test suite:
+    the fixture's name for a session fixture (shared across modules), else the test's module."""
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    ours = [d[-1] for d in defs.values() if d[-1].baseid and d[-1].argname != "data_root"]
+    for fd in ours:
+        if fd.scope == "session":
+            return fd.argname
+    if any(fd.scope == "module" for fd in ours):
+        return getattr(getattr(item, "module", None), "__name__", None)
+    return None
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under ``pytest -n`` the tests of a module that use one of its module- or session-scoped
-    fixtures run in one worker, so that fixture (a model fit, its compiled programs) is built once
-    rather than once per worker. Other tests are spread one by one."""
+    """Under ``pytest -n`` the tests that use one of this suite's module- or session-scoped fixtures
+    run in one worker, so that fixture (a model fit, its compiled programs) is built once rather than
+    once per worker. Other tests are spread one by one."""
     for item in items:
-        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
-        if any(d[-1].scope in ("module", "session") and d[-1].argname != "data_root" for d in defs.values()):
-            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+        group = _shared_fixture_group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))

@@ -93,7 +93,6 @@ def test_unconstrained_round_trip_and_sample_hhmm_shapes():
         G.sample_hhmm(jax.random.PRNGKey(0), hyper, 3, 0)
 
 
-@pytest.mark.slow
 def test_prior_scores_match_autodiff():
     gen = G.to_unconstrained(_tiny_hyper())
     out = G.sample_batch(jax.random.PRNGKey(1), gen, N_MANY, T_TINY)

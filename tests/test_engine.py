@@ -121,6 +121,16 @@ def test_hmmlearn_oracle(q, d, t, seed):
     path, lp = hmm.viterbi(params, x)
     np.testing.assert_array_equal(np.asarray(path), ref_path)
     np.testing.assert_allclose(float(lp), ref_lp, rtol=1e-8)
+    if q >= 24:
+        # ...and its batch rule, on a ragged batch of the sequence and its first 100 frames.
+        short = x[:100]
+        ref_lp2, ref_path2 = m.decode(short, algorithm="viterbi")
+        xb, mb = hmm.pad_batch([x, short])
+        paths, lps = jax.vmap(hmm.viterbi, in_axes=(None, 0, 0))(params, xb, mb)
+        np.testing.assert_array_equal(np.asarray(paths[0]), ref_path)
+        np.testing.assert_array_equal(np.asarray(paths[1, :100]), ref_path2)
+        assert np.all(np.asarray(paths[1, 100:]) == -1)
+        np.testing.assert_allclose(np.asarray(lps), [ref_lp, ref_lp2], rtol=1e-8)
 
 
 def test_padded_batch_equals_per_sequence():
