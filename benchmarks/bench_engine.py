@@ -124,20 +124,38 @@ def useful_flops(task: str, n: int, t: int, d: int, q: int) -> float:
 
 # --------------------------------------------------------------------------- timing helpers
 
+# Warm-up: the first calls of a compiled program are slower than the steady state (the allocator's
+# heap grows and pages fault in on the first few calls; measured on config A, float32, log-likelihood:
+# 3.4, 6.0, 2.4, 2.1 ms, then 1.6-2.1 ms from the fifth call on). Every library is warmed up alike.
+WARMUP_CALLS = 3
+WARMUP_S = 0.25
+# Timed calls: at least ``repeats`` and, for fast calls, enough to fill MIN_TIMED_S (capped), so the
+# median of a millisecond kernel is not one of five samples from a noisy 2-core VM.
+MIN_TIMED_S = 0.5
+MAX_TIMED_CALLS = 200
+
+
 def time_call(fn, repeats: int):
-    """``(first_call_s, median_wall_s, median_cpu_s)`` of ``fn()`` (``fn`` blocks until its result is
-    ready). The CPU time is this process's, all threads: on a loaded machine it shows what the wall
-    clock loses to other processes."""
+    """``(first_call_s, median_wall_s, median_cpu_s, n_timed)`` of ``fn()`` (``fn`` blocks until its
+    result is ready). The first call (compilation included) is timed apart; warm-up calls follow
+    (at least ``WARMUP_CALLS``, or until ``WARMUP_S`` has passed); then at least ``repeats`` timed
+    calls, more (up to ``MAX_TIMED_CALLS``) while they total under ``MIN_TIMED_S``. The CPU time is
+    this process's, all threads: on a loaded machine it shows what the wall clock loses to other
+    processes."""
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
+    w0, n_warm = time.perf_counter(), 0
+    while n_warm < WARMUP_CALLS and (n_warm == 0 or time.perf_counter() - w0 < WARMUP_S):
+        fn()
+        n_warm += 1
     walls, cpus = [], []
-    for _ in range(repeats):
+    while len(walls) < repeats or (sum(walls) < MIN_TIMED_S and len(walls) < MAX_TIMED_CALLS):
         c0, t0 = time.process_time(), time.perf_counter()
         fn()
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
-    return first, statistics.median(walls), statistics.median(cpus)
+    return first, statistics.median(walls), statistics.median(cpus), len(walls)
 
 
 def measure_peak_gflops(dtype, size: int = 2048, repeats: int = 5) -> float:
@@ -148,7 +166,7 @@ def measure_peak_gflops(dtype, size: int = 2048, repeats: int = 5) -> float:
     a = jax.random.normal(key, (size, size), dtype)
     b = jax.random.normal(jax.random.PRNGKey(1), (size, size), dtype)
     mm = jax.jit(jnp.matmul)
-    _, med, _ = time_call(lambda: mm(a, b).block_until_ready(), repeats)
+    _, med, _, _ = time_call(lambda: mm(a, b).block_until_ready(), repeats)
     return 2.0 * size**3 / med / 1e9
 
 
@@ -327,16 +345,17 @@ def run_dtype(args, dtype: str) -> None:
             hl, ll_h, st_h = bench_hmmlearn(true_params, x, args.repeats)
         if have_dynamax:
             dy, ll_d = bench_dynamax(true_params, x, dtype, args.repeats)
-        print(f"\n[{cfg}] N={n} T={t} D={d} Q={q} {dtype}: median ms over {args.repeats} (compile s); "
+        print(f"\n[{cfg}] N={n} T={t} D={d} Q={q} {dtype}: median ms over >= {args.repeats} calls "
+              f"after warm-up (n = posehmm's timed calls; >= {MIN_TIMED_S} s of them); (cmp) = compile s; "
               "(cpu) = process CPU time; x = peer/posehmm; bound = time*peak/FLOPs")
-        print(f"{'task':<11}{'posehmm':>10}{'(cpu)':>9}{'(cmp)':>7}{'hmmlearn':>10}{'x':>7}{'dynamax':>10}{'(cmp)':>7}"
+        print(f"{'task':<11}{'posehmm':>10}{'(cpu)':>9}{'(cmp)':>7}{'n':>5}{'hmmlearn':>10}{'x':>7}{'dynamax':>10}{'(cmp)':>7}"
               f"{'x':>7}{'GFLOP':>8}{'GFLOP/s':>9}{'bound':>7}")
         for task in TASKS:
-            first, med, cpu = ph[task]
+            first, med, cpu, n_timed = ph[task]
             h = hl.get(task) if hl else None
             dd = dy.get(task) if dy else None
             fl = useful_flops(task, n, t, d, q)
-            line = f"{task:<11}{fmt_ms(med):>10}{fmt_ms(cpu):>9}{max(first - med, 0):7.2f}"
+            line = f"{task:<11}{fmt_ms(med):>10}{fmt_ms(cpu):>9}{max(first - med, 0):7.2f}{n_timed:5d}"
             line += f"{fmt_ms(h[1] if h else None):>10}{(h[1] / med if h else float('nan')):7.1f}"
             line += f"{fmt_ms(dd[1] if dd else None):>10}"
             line += f"{(max(dd[0] - dd[1], 0) if dd else float('nan')):7.2f}{(dd[1] / med if dd else float('nan')):7.1f}"

@@ -110,17 +110,31 @@ def _bcast(v, batched: bool, n: int):
     return v if batched else jnp.broadcast_to(v, (n,) + v.shape)
 
 
+def _tree(op, vals):
+    """``vals[0] op vals[1] op ...`` combined pairwise (a balanced tree, left operand first).
+
+    A left-to-right chain of Q elementwise operations is a dependency chain Q long; the tree's depth
+    is log2 Q, so the vector units overlap independent operations. Measured, float32 max-plus scan:
+    Q = 40 (N = 64, T = 256) 4.3 -> 2.8 ms, Q = 20 (N = 8, T = 2048) 1.1 -> 0.9 ms.
+    """
+    vals = list(vals)
+    while len(vals) > 1:
+        pairs = [op(vals[k], vals[k + 1]) for k in range(0, len(vals) - 1, 2)]
+        vals = pairs + vals[len(pairs) * 2:]
+    return vals[0]
+
+
 def _rows_times(a, a_batched: bool, n: int, transpose: bool):
     """``u (Q, N) -> (A^T u)`` (``transpose``) or ``(A u)``, per column, for a shared ``a (Q, Q)`` or a
     per-sequence ``a (N, Q, Q)``."""
     q = a.shape[-1]
     if a_batched:
         at = jnp.transpose(a, (2, 1, 0) if transpose else (1, 2, 0))   # (Q_out, Q_in, N)
-        return lambda u: sum(at[:, i] * u[i][None] for i in range(q))
+        return lambda u: _tree(jnp.add, [at[:, i] * u[i][None] for i in range(q)])
     m = a.T if transpose else a                                           # out = m @ u
     if n >= _MATMUL_MIN_BATCH:
         return lambda u: m @ u
-    return lambda u: sum(m[:, i][:, None] * u[i][None] for i in range(q))
+    return lambda u: _tree(jnp.add, [m[:, i][:, None] * u[i][None] for i in range(q)])
 
 
 # --------------------------------------------------------------------------- forward filter
@@ -300,29 +314,28 @@ smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 # argmax). Both passes are chains of elementwise operations over rows, which XLA vectorises; a
 # (variadic) argmax reduction inside the scan was ~7x slower at Q = 40.
 
-# Measured, float32, batch rule, ms: Q = 10 (N = 64, T = 256) back-pointers 0.8, recompute 1.6;
-# Q = 20 (N = 8, T = 2048) 2.0 and 1.8; Q = 40 (N = 64, T = 256) 7.9 and 6.4.
+# Measured with left-to-right chains (before :func:`_tree`), float32, batch rule, ms: Q = 10
+# (N = 64, T = 256) back-pointers 0.8, recompute 1.6; Q = 20 (N = 8, T = 2048) 2.0 and 1.8; Q = 40
+# (N = 64, T = 256) 7.9 and 6.4. With the trees, Q = 40: 5.3 and 3.8 (the crossover stays).
 _VITERBI_RECOMPUTE_MIN_STATES = 24
 
 
 def _first_argmax_rows(vals):
     """``(max, first argmax)`` over the rows ``vals[i]`` (an array's axis 0 or a list of equally shaped
-    arrays) as a chain of elementwise operations; strict ``>`` keeps the first maximiser."""
-    best = vals[0]
-    arg = jnp.zeros(best.shape, jnp.int32)
-    for i in range(1, len(vals)):
-        better = vals[i] > best
-        best = jnp.where(better, vals[i], best)
-        arg = jnp.where(better, jnp.int32(i), arg)
-    return best, arg
+    arrays) as a tree of elementwise operations (:func:`_tree`). Every pair combined has the lower
+    indices on the left, and strict ``>`` keeps the left one on ties: the first maximiser."""
+    def better_of(l, r):
+        take = r[0] > l[0]
+        return jnp.where(take, r[0], l[0]), jnp.where(take, r[1], l[1])
+
+    first = vals[0]
+    cands = [(vals[i], jnp.full(first.shape, i, jnp.int32)) for i in range(len(vals))]
+    return _tree(better_of, cands)
 
 
 def _max_rows(delta, rows):
     """``max_i delta[i] + rows[i]`` (``rows[i]`` broadcasts against ``delta[i]``'s "to" axis)."""
-    best = delta[0] + rows[0]
-    for i in range(1, delta.shape[0]):
-        best = jnp.maximum(best, delta[i] + rows[i])
-    return best
+    return _tree(jnp.maximum, [delta[i] + rows[i] for i in range(delta.shape[0])])
 
 
 def _viterbi_recompute_plain(log_a, log_pi, ll, m):
