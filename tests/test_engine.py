@@ -377,6 +377,40 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol)
 
 
+@pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)
+def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
+    """The batch E-step's smoother (counts summed over the batch in one product) gives each sequence's
+    log normalisers and smoothed probabilities and the sum of the per-sequence transition counts, on
+    a ragged batch; its derivative is the per-sequence code's."""
+    from posehmm.hmm._batched import batch_smoother_summed
+    from posehmm.hmm.emissions import _emission_ll
+
+    rng = np.random.default_rng(11)
+    params = _params(5, 3, 2)
+    t = 12
+    lengths = rng.integers(1, t + 1, n)
+    mask = jnp.asarray(np.arange(t)[None] < lengths[:, None])
+    x = jnp.asarray(np.where(np.asarray(mask)[..., None], rng.standard_normal((n, t, 2)), 0.0))
+    ll = jax.vmap(_emission_ll, in_axes=(None, 0, None))(params, x, None)
+    log_c, gamma, r1, counts = batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, mask)
+    post = jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(params, x, mask)
+    np.testing.assert_allclose(np.asarray(log_c), np.asarray(post.log_normalizers), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(gamma), np.asarray(post.smoothed_probs), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(params.transition_matrix * counts),
+                               np.asarray(jnp.sum(post.transition_counts, axis=0)), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(r1 * params.initial_probs), np.asarray(gamma[:, 0]), rtol=1e-10, atol=1e-12)
+
+    def total(a):
+        return jnp.sum(batch_smoother_summed(a, params.initial_probs, ll, mask)[3] * a)
+
+    def total_ref(a):
+        return jnp.sum(jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(
+            params._replace(transition_matrix=a), x, mask).transition_counts)
+
+    np.testing.assert_allclose(np.asarray(jax.grad(total)(params.transition_matrix)),
+                               np.asarray(jax.grad(total_ref)(params.transition_matrix)), rtol=1e-9, atol=1e-12)
+
+
 def test_impossible_frame_stays_finite():
     """A frame whose only likely state is unreachable (zero transition) gives finite posteriors."""
     params = hmm.HMMParams(jnp.array([1.0, 0.0]), jnp.array([[1.0, 0.0], [0.5, 0.5]]),

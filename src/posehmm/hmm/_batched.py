@@ -261,7 +261,9 @@ def _smoother_plain(a, pi, ll, m):
     return alphas, log_c, gamma, r1, alphas[:-1].T @ r_next
 
 
-def _smoother_batched(n, in_b, a, pi, ll, m):
+def _smoother_scan_t(n, in_b, a, pi, ll, m):
+    """The smoother in the batch layout: ``(alphas, log_c, gamma, r_next)`` in ``(T, Q, N)`` (``log_c``
+    ``(T, N)``) and ``r1 (Q, N)``, for :func:`_smoother_batched` and :func:`batch_smoother_summed`."""
     a_b, pi_b, ll_b, m_b = in_b
     q = ll.shape[-1]
     dtype = ll.dtype
@@ -295,9 +297,17 @@ def _smoother_batched(n, in_b, a, pi, ll, m):
     beta1, (gamma, r_next) = lax.scan(step, jnp.ones((q, n), dtype), jnp.arange(t_len), reverse=True)
     w0 = lik_t[0] * beta1
     r1 = jnp.minimum(_safe_div(w0, jnp.sum(pi_t.astype(dtype) * w0, axis=0)), big)
+    return alphas, log_c, gamma, r_next, r1
+
+
+def _back(v):
+    return jnp.transpose(v, (2, 0, 1))                                 # (T, Q, N) -> (N, T, Q)
+
+
+def _smoother_batched(n, in_b, a, pi, ll, m):
+    alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(n, in_b, a, pi, ll, m)
     counts = jnp.einsum("tin,tjn->nij", alphas, r_next)           # r_next = 0 at the last frame
-    back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
-    return back(alphas), log_c.T, back(gamma), r1.T, counts
+    return _back(alphas), log_c.T, _back(gamma), r1.T, counts
 
 
 smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
@@ -449,3 +459,27 @@ def _viterbi_batched(n, in_b, log_a, log_pi, ll, m):
 
 
 viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)
+
+
+def _smoother_summed_plain(a, pi, ll, m):
+    alphas, log_c, gamma, r1, counts = jax.vmap(_smoother_plain, in_axes=(None, None, 0, 0))(a, pi, ll, m)
+    return log_c, gamma, r1, jnp.sum(counts, axis=0)
+
+
+@jax.custom_jvp
+def batch_smoother_summed(a, pi, ll, m):
+    """The smoother of a padded batch under one shared model, for the batch E-step and gradient:
+    ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)``. Returns ``(log_c (N, T), gamma (N, T, Q),
+    r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch: one ``(Q, T*N) @ (T*N, Q)``
+    product instead of N per-sequence ones (measured, float64, (N, T, Q) = (64, 256, 40): the
+    per-sequence counts cost as much as the rest of the backward pass). Derivatives are those of the
+    per-sequence code, as for :func:`vmap_specialised` kernels.
+    """
+    alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(ll.shape[0], [False, False, True, True], a, pi, ll, m)
+    counts = jnp.einsum("tin,tjn->ij", alphas, r_next)             # r_next = 0 at the last frame
+    return log_c.T, _back(gamma), r1.T, counts
+
+
+@batch_smoother_summed.defjvp
+def _batch_smoother_summed_jvp(primals, tangents):
+    return batch_smoother_summed(*primals), jax.jvp(_smoother_summed_plain, primals, tangents)[1]

@@ -18,7 +18,8 @@ import numpy as np
 
 from ..errors import ConvergenceWarning
 from ..hmm.emissions import _centre, batch_moments, moments_kernel
-from ..hmm.inference import _posteriors
+from ..hmm._batched import batch_smoother_summed
+from ..hmm.inference import _emissions, _posteriors
 from ..hmm.params import HMMParams
 
 
@@ -97,14 +98,16 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     x = jnp.asarray(x, jnp.result_type(params.means))
-    post = jax.vmap(_posteriors, in_axes=(None, 0, 0, None))(params, x, mask, None)
-    q, d = params.means.shape
-    gamma = post.smoothed_probs                                   # (N, T, Q), zero at padded frames
+    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
+    # the transition counts summed over the batch in one product (see batch_smoother_summed)
+    log_c, gamma, _, counts = batch_smoother_summed(
+        params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+    q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
     s1, s2 = batch_moments(params.means, x, gamma)
     sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
-    total = SufficientStats(jnp.sum(post.log_likelihood), jnp.sum(gamma[:, 0], axis=0),
-                            jnp.sum(post.transition_counts, axis=0), occ, sx, sxx)
+    total = SufficientStats(jnp.sum(log_c), jnp.sum(gamma[:, 0], axis=0),
+                            params.transition_matrix * counts, occ, sx, sxx)
     return m_step(total, centre, min_variance, params), total.log_likelihood
 
 
