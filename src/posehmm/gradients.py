@@ -86,8 +86,6 @@ def _batch_grad_fisher(params: HMMParams, x, mask):
     _, gamma, r1, counts = _batched.batch_smoother_summed(
         params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
     occ = jnp.sum(gamma, axis=(0, 1))[:, None]
-    # flat (Q, N*T) @ (N*T, D) products (per block of sequences for a large batch): measured 1.2-2.2x
-    # faster than per-sequence products and their sum on A, B and C, float32 and float64
     s1, s2 = batch_moments(params.means, x, gamma)
     g_mu, g_kappa = _emission_partials(params, occ, s1, s2)
     return HMMParams(jnp.sum(r1, axis=0), counts, g_mu, g_kappa)

@@ -65,9 +65,12 @@ def batch_moments(means, x, gamma):
     """``(sum gamma^T xc, sum gamma^T xc^2)``, each ``(Q, D)``, summed over a batch ``x (N, T, D)``,
     ``gamma (N, T, Q)`` (zero at padded frames), about ``_centre(means)``.
 
-    Two flat ``(Q, N*T) @ (N*T, D)`` products (twice as fast as N per-sequence ones on config B,
-    measured); for a large batch, per block of sequences (no (N, T, D) temporary; the last block
-    ends at N and gives the sequences it repeats weight 0).
+    Uncentred (float64): two flat ``(Q, N*T) @ (N*T, D)`` products. Centred (float32): N
+    per-sequence products and their sum, whose centring fuses per sequence (measured inside the
+    batch gradient, calls round-robin in one process, (N, T, Q) = (64, 256, 10) and (64, 256, 40):
+    float32 per-sequence 4.2 and 10.9 ms against flat 5.4 and 13.1; float64 flat 9.0 and 32.7 against
+    per-sequence 10.6 and 39.2). For a large batch, flat products per block of sequences (no
+    (N, T, D) temporary; the last block ends at N and gives the sequences it repeats weight 0).
     """
     n, _, d = x.shape
     q = gamma.shape[-1]
@@ -76,6 +79,9 @@ def batch_moments(means, x, gamma):
         return _moments_plain(means, xb.reshape(-1, d), gb.reshape(-1, q), None)
 
     if not _batched.in_blocks(x.size * x.dtype.itemsize):
+        if _centre(means) is not None:
+            per_seq = jax.vmap(moments_kernel, in_axes=(None, 0, 0, None))(means, x, gamma, None)
+            return tuple(jnp.sum(v, axis=0) for v in per_seq)
         return flat(x, gamma)
     bs = _batched.block_items(x.size // n * x.dtype.itemsize)
 
