@@ -470,13 +470,15 @@ def _smoother_summed_plain(a, pi, ll, m):
 def batch_smoother_summed(a, pi, ll, m):
     """The smoother of a padded batch under one shared model, for the batch E-step and gradient:
     ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)``. Returns ``(log_c (N, T), gamma (N, T, Q),
-    r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch: one ``(Q, T*N) @ (T*N, Q)``
-    product instead of N per-sequence ones (measured, float64, (N, T, Q) = (64, 256, 40): the
-    per-sequence counts cost as much as the rest of the backward pass). Derivatives are those of the
+    r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch: T products contracting the
+    batch axis instead of N per-sequence ones contracting time (measured, float64, (N, T, Q) =
+    (64, 256, 40): the per-sequence counts cost as much as the rest of the backward pass). Derivatives are those of the
     per-sequence code, as for :func:`vmap_specialised` kernels.
     """
     alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(ll.shape[0], [False, False, True, True], a, pi, ll, m)
-    counts = jnp.einsum("tin,tjn->ij", alphas, r_next)             # r_next = 0 at the last frame
+    # T products (Q, N) @ (N, Q), each contracting the contiguous batch axis, then their sum:
+    # measured 2-3.7x faster than one product contracting (t, n), which transposes both arrays first
+    counts = jnp.sum(jnp.einsum("tin,tjn->tij", alphas, r_next), axis=0)   # r_next = 0 at the last frame
     return log_c.T, _back(gamma), r1.T, counts
 
 
