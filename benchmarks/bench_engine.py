@@ -57,8 +57,9 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--configs", default="A,B,C,D", help="comma-separated subset of A,B,C,D")
     p.add_argument("--dtypes", default="float32,float64", help="comma-separated subset of float32,float64")
-    p.add_argument("--repeats", type=int, default=5, help="timed repetitions per task (median reported)")
-    p.add_argument("--quick", action="store_true", help="config A, float32, 2 repeats, gradient Q in {5, 10}")
+    p.add_argument("--repeats", type=int, default=5,
+                   help="minimum timed calls per task after warm-up (fast tasks get more, filling 0.5 s; median reported)")
+    p.add_argument("--quick", action="store_true", help="config A, float32, >= 2 timed calls, gradient Q in {5, 10}")
     p.add_argument("--no-peers", action="store_true", help="time posehmm only")
     p.add_argument("--no-grad-compare", action="store_true", help="skip the forward-vs-fisher gradient table")
     p.add_argument("--seed", type=int, default=0)
@@ -126,27 +127,28 @@ def useful_flops(task: str, n: int, t: int, d: int, q: int) -> float:
 
 # Warm-up: the first calls of a compiled program are slower than the steady state (the allocator's
 # heap grows and pages fault in on the first few calls; measured on config A, float32, log-likelihood:
-# 3.4, 6.0, 2.4, 2.1 ms, then 1.6-2.1 ms from the fifth call on). Every library is warmed up alike.
-WARMUP_CALLS = 3
+# 3.4, 6.0, 2.4, 2.1 ms, then 1.6-2.1 ms from the fifth call on). Every library is warmed up alike:
+# calls until WARMUP_S has passed (at least one, at most MAX_WARMUP_CALLS).
 WARMUP_S = 0.25
-# Timed calls: at least ``repeats`` and, for fast calls, enough to fill MIN_TIMED_S (capped), so the
-# median of a millisecond kernel is not one of five samples from a noisy 2-core VM.
+MAX_WARMUP_CALLS = 50
+# Timed calls: at least ``repeats`` and, for fast calls, enough to fill MIN_TIMED_S (at most
+# MAX_TIMED_CALLS), so the median of a millisecond kernel is not one of five samples from a noisy VM.
 MIN_TIMED_S = 0.5
-MAX_TIMED_CALLS = 200
+MAX_TIMED_CALLS = 500
 
 
 def time_call(fn, repeats: int):
     """``(first_call_s, median_wall_s, median_cpu_s, n_timed)`` of ``fn()`` (``fn`` blocks until its
     result is ready). The first call (compilation included) is timed apart; warm-up calls follow
-    (at least ``WARMUP_CALLS``, or until ``WARMUP_S`` has passed); then at least ``repeats`` timed
-    calls, more (up to ``MAX_TIMED_CALLS``) while they total under ``MIN_TIMED_S``. The CPU time is
+    until ``WARMUP_S`` has passed (at least one, at most ``MAX_WARMUP_CALLS``); then at least
+    ``repeats`` timed calls, more (up to ``MAX_TIMED_CALLS``) while they total under ``MIN_TIMED_S``. The CPU time is
     this process's, all threads: on a loaded machine it shows what the wall clock loses to other
     processes."""
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
     w0, n_warm = time.perf_counter(), 0
-    while n_warm < WARMUP_CALLS and (n_warm == 0 or time.perf_counter() - w0 < WARMUP_S):
+    while n_warm == 0 or (n_warm < MAX_WARMUP_CALLS and time.perf_counter() - w0 < WARMUP_S):
         fn()
         n_warm += 1
     walls, cpus = [], []
@@ -346,7 +348,8 @@ def run_dtype(args, dtype: str) -> None:
         if have_dynamax:
             dy, ll_d = bench_dynamax(true_params, x, dtype, args.repeats)
         print(f"\n[{cfg}] N={n} T={t} D={d} Q={q} {dtype}: median ms over >= {args.repeats} calls "
-              f"after warm-up (n = posehmm's timed calls; >= {MIN_TIMED_S} s of them); (cmp) = compile s; "
+              f"after warm-up (n = posehmm's timed calls: >= {MIN_TIMED_S} s of them, at most {MAX_TIMED_CALLS}); "
+              "(cmp) = compile s (first call minus median); "
               "(cpu) = process CPU time; x = peer/posehmm; bound = time*peak/FLOPs")
         print(f"{'task':<11}{'posehmm':>10}{'(cpu)':>9}{'(cmp)':>7}{'n':>5}{'hmmlearn':>10}{'x':>7}{'dynamax':>10}{'(cmp)':>7}"
               f"{'x':>7}{'GFLOP':>8}{'GFLOP/s':>9}{'bound':>7}")

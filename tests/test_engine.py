@@ -379,7 +379,7 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
 
 @pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)
 def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
-    """The batch E-step's smoother (counts summed over the batch in one product) gives each sequence's
+    """The batch E-step's smoother (transition counts summed over the batch) gives each sequence's
     log normalisers and smoothed probabilities and the sum of the per-sequence transition counts, on
     a ragged batch; its derivative is the per-sequence code's."""
     from posehmm.hmm._batched import batch_smoother_summed
@@ -645,3 +645,19 @@ def test_tune_malloc_applies_on_glibc_and_can_be_declined(monkeypatch):
     except (OSError, AttributeError):
         glibc = False
     assert posehmm.tune_malloc() is glibc
+
+
+@pytest.mark.parametrize("q", [1, 3, 5, 7, 25, 40])
+def test_tree_first_argmax_equals_argmax_on_ties(q):
+    """The pairwise-tree max and first argmax of the Viterbi steps equal ``max`` and ``argmax`` over
+    rows, with many exact ties (integer values and -inf, whole columns of -inf included)."""
+    from posehmm.hmm._batched import _first_argmax_rows, _max_rows
+
+    rng = np.random.default_rng(q)
+    v = rng.choice(np.array([0.0, 1.0, 2.0, -np.inf]), size=(q, 64))
+    v[:, :3] = -np.inf
+    v[:, 3:6] = 1.0
+    best, arg = _first_argmax_rows(jnp.asarray(v))
+    np.testing.assert_array_equal(np.asarray(arg), np.argmax(v, axis=0))
+    np.testing.assert_array_equal(np.asarray(best), np.max(v, axis=0))
+    np.testing.assert_array_equal(np.asarray(_max_rows(jnp.asarray(v), jnp.zeros((q, 1)))), np.max(v, axis=0))

@@ -114,8 +114,8 @@ def _tree(op, vals):
     """``vals[0] op vals[1] op ...`` combined pairwise (a balanced tree, left operand first).
 
     A left-to-right chain of Q elementwise operations is a dependency chain Q long; the tree's depth
-    is log2 Q, so the vector units overlap independent operations. Measured, float32 max-plus scan:
-    Q = 40 (N = 64, T = 256) 4.3 -> 2.8 ms, Q = 20 (N = 8, T = 2048) 1.1 -> 0.9 ms.
+    is log2 Q, so the vector units overlap independent operations. Measured, float32, the max-plus
+    scan alone: Q = 40 (N = 64, T = 256) 4.3 -> 2.8 ms, Q = 20 (N = 8, T = 2048) 1.1 -> 0.9 ms.
     """
     vals = list(vals)
     while len(vals) > 1:
@@ -194,14 +194,17 @@ def _forward_scan_t(trans, phi0_t, ll, m_t):
     return phis, alphas, lik_t, jnp.where(m_t, jnp.log(cs) + shift, 0.0), phi_last
 
 
+def _back(v):
+    return jnp.transpose(v, (2, 0, 1))                                 # (T, Q, N) -> (N, T, Q)
+
+
 def _forward_batched(n, in_b, a, phi0, ll, m):
     a_b, phi0_b, ll_b, m_b = in_b
     m_t = _bcast(m, m_b, n).T                                          # (T, N)
     phi0_t = _bcast(phi0, phi0_b, n).T                                 # (Q, N)
     phis, alphas, _, log_c, phi_last = _forward_scan_t(
         _rows_times(a, a_b, n, transpose=True), phi0_t, _bcast(ll, ll_b, n), m_t)
-    back = lambda v: jnp.transpose(v, (2, 0, 1))                       # (T, Q, N) -> (N, T, Q)
-    return back(phis), back(alphas), log_c.T, phi_last.T
+    return _back(phis), _back(alphas), log_c.T, phi_last.T
 
 
 forward_kernel = vmap_specialised(_forward_plain, _forward_batched)
@@ -300,10 +303,6 @@ def _smoother_scan_t(n, in_b, a, pi, ll, m):
     return alphas, log_c, gamma, r_next, r1
 
 
-def _back(v):
-    return jnp.transpose(v, (2, 0, 1))                                 # (T, Q, N) -> (N, T, Q)
-
-
 def _smoother_batched(n, in_b, a, pi, ll, m):
     alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(n, in_b, a, pi, ll, m)
     counts = jnp.einsum("tin,tjn->nij", alphas, r_next)           # r_next = 0 at the last frame
@@ -326,14 +325,16 @@ smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 
 # Measured with left-to-right chains (before :func:`_tree`), float32, batch rule, ms: Q = 10
 # (N = 64, T = 256) back-pointers 0.8, recompute 1.6; Q = 20 (N = 8, T = 2048) 2.0 and 1.8; Q = 40
-# (N = 64, T = 256) 7.9 and 6.4. With the trees, Q = 40: 5.3 and 3.8 (the crossover stays).
+# (N = 64, T = 256) 7.9 and 6.4. With the trees, Q = 40: 5.3 and 3.8 (a later run, both forms;
+# the crossover, between Q = 16 and 24, stays).
 _VITERBI_RECOMPUTE_MIN_STATES = 24
 
 
 def _first_argmax_rows(vals):
     """``(max, first argmax)`` over the rows ``vals[i]`` (an array's axis 0 or a list of equally shaped
     arrays) as a tree of elementwise operations (:func:`_tree`). Every pair combined has the lower
-    indices on the left, and strict ``>`` keeps the left one on ties: the first maximiser."""
+    indices on the left, and strict ``>`` keeps the left one on ties: the first maximiser, as
+    ``jnp.argmax``. Values must be finite or ``-inf`` (a NaN would hide the rows paired after it)."""
     def better_of(l, r):
         take = r[0] > l[0]
         return jnp.where(take, r[0], l[0]), jnp.where(take, r[1], l[1])
@@ -462,6 +463,7 @@ viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)
 
 
 def _smoother_summed_plain(a, pi, ll, m):
+    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
     alphas, log_c, gamma, r1, counts = jax.vmap(_smoother_plain, in_axes=(None, None, 0, 0))(a, pi, ll, m)
     return log_c, gamma, r1, jnp.sum(counts, axis=0)
 
@@ -469,12 +471,14 @@ def _smoother_summed_plain(a, pi, ll, m):
 @jax.custom_jvp
 def batch_smoother_summed(a, pi, ll, m):
     """The smoother of a padded batch under one shared model, for the batch E-step and gradient:
-    ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)``. Returns ``(log_c (N, T), gamma (N, T, Q),
-    r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch: T products contracting the
-    batch axis instead of N per-sequence ones contracting time (measured, float64, (N, T, Q) =
-    (64, 256, 40): the per-sequence counts cost as much as the rest of the backward pass). Derivatives are those of the
-    per-sequence code, as for :func:`vmap_specialised` kernels.
+    ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)`` bool. Returns ``(log_c (N, T),
+    gamma (N, T, Q), r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch, as T
+    products contracting the batch axis and their sum, instead of N per-sequence products
+    contracting time (measured, (N, T, Q) = (64, 256, 40), the smoother with its counts: float64
+    17.0 -> 15.2 ms, float32 8.4 -> 6.6 ms). Derivatives are those of the per-sequence code, as for
+    :func:`vmap_specialised` kernels; ``a`` and ``pi`` are cast to the dtype of ``ll``.
     """
+    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
     alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(ll.shape[0], [False, False, True, True], a, pi, ll, m)
     # T products (Q, N) @ (N, Q), each contracting the contiguous batch axis, then their sum:
     # measured 2-3.7x faster than one product contracting (t, n), which transposes both arrays first

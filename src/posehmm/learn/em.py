@@ -99,7 +99,7 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     x = jnp.asarray(x, jnp.result_type(params.means))
     ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
-    # the transition counts summed over the batch in one product (see batch_smoother_summed)
+    # the transition counts come summed over the batch (see batch_smoother_summed)
     log_c, gamma, _, counts = batch_smoother_summed(
         params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
     q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
