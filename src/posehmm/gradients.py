@@ -28,9 +28,8 @@ import numpy as np
 from jax import lax
 
 from .errors import InvalidValueError
-from .hmm import _batched
 from .hmm.emissions import _centre, batch_moments, moments_kernel
-from .hmm.inference import _emissions, _log_likelihood, _prepare, _smooth
+from .hmm.inference import _batch_smooth_summed, _emissions, _log_likelihood, _prepare, _smooth
 from .hmm.params import HMMParams
 
 __all__ = ["METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"]
@@ -82,9 +81,7 @@ def _batch_grad_fisher(params: HMMParams, x, mask):
     """Summed Fisher gradient of a batch (see :func:`batch_loglik_grad`)."""
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
-    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
-    _, gamma, r1, counts = _batched.batch_smoother_summed(
-        params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+    _, gamma, r1, counts = _batch_smooth_summed(params, x, mask)
     occ = jnp.sum(gamma, axis=(0, 1))[:, None]
     s1, s2 = batch_moments(params.means, x, gamma)
     g_mu, g_kappa = _emission_partials(params, occ, s1, s2)

@@ -312,6 +312,35 @@ def _smoother_batched(n, in_b, a, pi, ll, m):
 smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
 
 
+def _smoother_summed_plain(a, pi, ll, m):
+    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
+    alphas, log_c, gamma, r1, counts = jax.vmap(_smoother_plain, in_axes=(None, None, 0, 0))(a, pi, ll, m)
+    return log_c, gamma, r1, jnp.sum(counts, axis=0)
+
+
+@jax.custom_jvp
+def batch_smoother_summed(a, pi, ll, m):
+    """The smoother of a padded batch under one shared model, for the batch E-step and gradient:
+    ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)`` bool. Returns ``(log_c (N, T),
+    gamma (N, T, Q), r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch, as T
+    products contracting the batch axis and their sum, instead of N per-sequence products
+    contracting time (measured, (N, T, Q) = (64, 256, 40), the smoother with its counts: float64
+    17.0 -> 15.2 ms, float32 8.4 -> 6.6 ms). Derivatives are those of the per-sequence code, as for
+    :func:`vmap_specialised` kernels; ``a`` and ``pi`` are cast to the dtype of ``ll``.
+    """
+    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
+    alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(ll.shape[0], [False, False, True, True], a, pi, ll, m)
+    # T products (Q, N) @ (N, Q), each contracting the contiguous batch axis, then their sum:
+    # measured 2-3.7x faster than one product contracting (t, n), which transposes both arrays first
+    counts = jnp.sum(jnp.einsum("tin,tjn->tij", alphas, r_next), axis=0)   # r_next = 0 at the last frame
+    return log_c.T, _back(gamma), r1.T, counts
+
+
+@batch_smoother_summed.defjvp
+def _batch_smoother_summed_jvp(primals, tangents):
+    return batch_smoother_summed(*primals), jax.jvp(_smoother_summed_plain, primals, tangents)[1]
+
+
 # --------------------------------------------------------------------------- Viterbi
 #
 # Two forms, chosen by the number of states. With back-pointers (Q < 24), each step takes, per
@@ -461,31 +490,3 @@ def _viterbi_batched(n, in_b, log_a, log_pi, ll, m):
 
 viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)
 
-
-def _smoother_summed_plain(a, pi, ll, m):
-    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
-    alphas, log_c, gamma, r1, counts = jax.vmap(_smoother_plain, in_axes=(None, None, 0, 0))(a, pi, ll, m)
-    return log_c, gamma, r1, jnp.sum(counts, axis=0)
-
-
-@jax.custom_jvp
-def batch_smoother_summed(a, pi, ll, m):
-    """The smoother of a padded batch under one shared model, for the batch E-step and gradient:
-    ``a (Q, Q)``, ``pi (Q,)``, ``ll (N, T, Q)``, ``m (N, T)`` bool. Returns ``(log_c (N, T),
-    gamma (N, T, Q), r1 (N, Q), counts (Q, Q))`` with ``counts`` summed over the batch, as T
-    products contracting the batch axis and their sum, instead of N per-sequence products
-    contracting time (measured, (N, T, Q) = (64, 256, 40), the smoother with its counts: float64
-    17.0 -> 15.2 ms, float32 8.4 -> 6.6 ms). Derivatives are those of the per-sequence code, as for
-    :func:`vmap_specialised` kernels; ``a`` and ``pi`` are cast to the dtype of ``ll``.
-    """
-    a, pi = jnp.asarray(a, ll.dtype), jnp.asarray(pi, ll.dtype)
-    alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(ll.shape[0], [False, False, True, True], a, pi, ll, m)
-    # T products (Q, N) @ (N, Q), each contracting the contiguous batch axis, then their sum:
-    # measured 2-3.7x faster than one product contracting (t, n), which transposes both arrays first
-    counts = jnp.sum(jnp.einsum("tin,tjn->tij", alphas, r_next), axis=0)   # r_next = 0 at the last frame
-    return log_c.T, _back(gamma), r1.T, counts
-
-
-@batch_smoother_summed.defjvp
-def _batch_smoother_summed_jvp(primals, tangents):
-    return batch_smoother_summed(*primals), jax.jvp(_smoother_summed_plain, primals, tangents)[1]

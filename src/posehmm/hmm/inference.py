@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._batched import forward_kernel, lik_ratios, smoother_kernel
+from ._batched import batch_smoother_summed, forward_kernel, lik_ratios, smoother_kernel
 from .emissions import _emission_ll
 from .params import HMMParams
 
@@ -94,6 +94,14 @@ def _smooth(params: HMMParams, ll, m):
     """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm._batched._smoother_plain`):
     ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
     return smoother_kernel(params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+
+
+def _batch_smooth_summed(params: HMMParams, x, mask):
+    """Emissions and smoother of a padded batch ``x (N, T, D)``, ``mask (N, T)`` under one model:
+    ``(log_c (N, T), gamma (N, T, Q), r1 (N, Q), counts (Q, Q))``, counts summed over the batch
+    (see :func:`posehmm.hmm._batched.batch_smoother_summed`)."""
+    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
+    return batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, m)
 
 
 def _posteriors(params, x, mask, observed):

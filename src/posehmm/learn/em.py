@@ -18,8 +18,7 @@ import numpy as np
 
 from ..errors import ConvergenceWarning
 from ..hmm.emissions import _centre, batch_moments, moments_kernel
-from ..hmm._batched import batch_smoother_summed
-from ..hmm.inference import _emissions, _posteriors
+from ..hmm.inference import _batch_smooth_summed, _posteriors
 from ..hmm.params import HMMParams
 
 
@@ -98,10 +97,7 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     x = jnp.asarray(x, jnp.result_type(params.means))
-    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
-    # the transition counts come summed over the batch (see batch_smoother_summed)
-    log_c, gamma, _, counts = batch_smoother_summed(
-        params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+    log_c, gamma, _, counts = _batch_smooth_summed(params, x, mask)   # counts summed over the batch
     q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
     s1, s2 = batch_moments(params.means, x, gamma)
