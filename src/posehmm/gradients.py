@@ -102,7 +102,7 @@ def _grad_forward(params: HMMParams, x, mask, observed):
     lik, _, m = _prepare(params, x, mask, observed)
     x = jnp.asarray(x, dtype)
     obs = jnp.ones_like(x) if observed is None else jnp.asarray(observed, dtype)
-    a = params.transition_matrix
+    a = jnp.asarray(params.transition_matrix, dtype)
     q, d = params.means.shape
     eye = jnp.eye(q, dtype=dtype)
 

@@ -77,7 +77,7 @@ def _prepare(params: HMMParams, x, mask, observed):
 def _forward(params: HMMParams, ll, m, initial_predicted):
     """``(phis, alphas, log_c, phi_last)`` of the scaled forward recursion on log-likelihoods ``ll``."""
     phi0 = params.initial_probs if initial_predicted is None else initial_predicted
-    return forward_kernel(params.transition_matrix, jnp.asarray(phi0, ll.dtype), ll, m)
+    return forward_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(phi0, ll.dtype), ll, m)
 
 
 def _forward_filter(params, x, mask, observed, initial_predicted):
@@ -93,7 +93,8 @@ def _log_likelihood(params, x, mask, observed):
 def _smooth(params: HMMParams, ll, m):
     """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm._batched._smoother_plain`):
     ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
-    return smoother_kernel(params.transition_matrix, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+    return smoother_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(params.initial_probs, ll.dtype),
+                           ll, m)
 
 
 def _batch_smooth_summed(params: HMMParams, x, mask):
@@ -107,7 +108,7 @@ def _batch_smooth_summed(params: HMMParams, x, mask):
 def _posteriors(params, x, mask, observed):
     ll, m = _emissions(params, x, mask, observed)
     alphas, log_c, gamma, _, counts = _smooth(params, ll, m)
-    return Posterior(jnp.sum(log_c), gamma, params.transition_matrix * counts, alphas, log_c)
+    return Posterior(jnp.sum(log_c), gamma, jnp.asarray(params.transition_matrix, ll.dtype) * counts, alphas, log_c)
 
 
 _forward_filter_jit = jax.jit(_forward_filter)

@@ -16,6 +16,9 @@ class HMMParams(NamedTuple):
         transition_matrix: ``(Q, Q)`` row-stochastic :math:`A_{ij} = P(z_{t+1}=j \\mid z_t=i)`.
         means: ``(Q, D)`` state means :math:`\\mu`.
         log_sigma: ``(Q, D)`` log standard deviations :math:`\\kappa = \\log\\sigma`.
+
+    The engine computes in the dtype of ``means`` (``initial_probs`` and ``transition_matrix`` are
+    cast to it), so a model may keep its probabilities in a wider dtype than its emissions.
     """
 
     initial_probs: jax.Array

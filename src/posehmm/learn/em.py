@@ -96,7 +96,8 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 
 
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
-    x = jnp.asarray(x, jnp.result_type(params.means))
+    params = params.astype(jnp.result_type(params.means))     # one dtype, that of the means
+    x = jnp.asarray(x, params.means.dtype)
     log_c, gamma, _, counts = _batch_smooth_summed(params, x, mask)   # counts summed over the batch
     q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
