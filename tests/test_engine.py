@@ -225,32 +225,31 @@ def test_float32_with_large_offset():
 
 def test_mixed_dtype_model_computes_in_the_dtype_of_the_means():
     """float64 pi and A with float32 means and log-sigma (under JAX's default "standard" promotion):
-    every engine function computes in float32, as documented, and equals the all-float32 model."""
-    from posehmm.gradients import batch_loglik_grad, loglik_grad
+    the engine computes in float32, as documented, and agrees with the same model in float64. The
+    entry points are those whose recursions carry pi or A (the batch smoother and Viterbi cast them
+    on their own); shapes are shared with the tests above, so the float64 references compile once."""
+    from posehmm.gradients import loglik_grad
     from posehmm.learn.em import em_step
 
-    p32 = _params(3, 3, 2).astype(jnp.float32)
-    mixed = p32._replace(initial_probs=p32.initial_probs.astype(jnp.float64),
-                         transition_matrix=p32.transition_matrix.astype(jnp.float64))
-    x = np.asarray(_data(3, p32, 6), np.float32)
+    p64 = _params(3, 3, 2)
+    p32 = p64.astype(jnp.float32)
+    mixed = p32._replace(initial_probs=p64.initial_probs, transition_matrix=p64.transition_matrix)
+    x = np.asarray(_data(3, p64, 6))
     xb, mask = np.stack([x, x]), np.array([[True] * 6, [True] * 4 + [False] * 2])
     calls = {
-        "log_likelihood": lambda p: hmm.log_likelihood(p, x),
-        "forward_filter": lambda p: hmm.forward_filter(p, x),
-        "posteriors": lambda p: hmm.posteriors(p, x),
-        "viterbi": lambda p: hmm.viterbi(p, x),
-        "vmapped posteriors": lambda p: jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(p, xb, mask),
-        "fisher": lambda p: loglik_grad(p, x, method="fisher"),
-        "forward": lambda p: loglik_grad(p, x, method="forward"),
-        "batch gradient": lambda p: batch_loglik_grad(p, xb, mask),
-        "em_step": lambda p: em_step(p, xb, mask, np.zeros(2, np.float32), np.float32(1e-3)),
+        "log_likelihood": lambda p, dt: hmm.log_likelihood(p, x.astype(dt)),
+        "posteriors": lambda p, dt: hmm.posteriors(p, x.astype(dt)),
+        "forward-mode gradient": lambda p, dt: loglik_grad(p, x.astype(dt), method="forward"),
+        "em_step": lambda p, dt: em_step(p, xb.astype(dt), mask, np.zeros(2, dt), dt(1e-3)),
     }
     with jax.numpy_dtype_promotion("standard"):
         for name, call in calls.items():
-            want, got = jax.tree_util.tree_leaves(call(p32)), jax.tree_util.tree_leaves(call(mixed))
+            want = jax.tree_util.tree_leaves(call(p64, np.float64))
+            got = jax.tree_util.tree_leaves(call(mixed, np.float32))
             for w, g in zip(want, got, strict=True):
-                assert g.dtype == w.dtype, name
-                np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-5, atol=1e-6, err_msg=name)
+                assert g.dtype == jnp.float32, name
+                np.testing.assert_allclose(np.asarray(g, np.float64), np.asarray(w), rtol=1e-4,
+                                           atol=1e-5 * (1.0 + float(np.max(np.abs(w)))), err_msg=name)
 
 
 def test_sampler_path_frequencies():
