@@ -489,4 +489,3 @@ def _viterbi_batched(n, in_b, log_a, log_pi, ll, m):
 
 
 viterbi_kernel = vmap_specialised(_viterbi_plain, _viterbi_batched)
-
