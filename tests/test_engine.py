@@ -406,12 +406,9 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=rtol)
 
 
-@pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)
-def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
-    """The batch E-step's smoother (transition counts summed over the batch) gives each sequence's
-    log normalisers and smoothed probabilities and the sum of the per-sequence transition counts, on
-    a ragged batch; its derivative is the per-sequence code's."""
-    from posehmm.hmm._batched import batch_smoother_summed
+def _ragged_smoother_batch(n):
+    """``(params, x, mask, ll)``: a ragged batch of ``n`` sequences (T <= 12, Q = 3, D = 2) and its
+    emission log-likelihoods."""
     from posehmm.hmm.emissions import _emission_ll
 
     rng = np.random.default_rng(11)
@@ -420,7 +417,17 @@ def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
     lengths = rng.integers(1, t + 1, n)
     mask = jnp.asarray(np.arange(t)[None] < lengths[:, None])
     x = jnp.asarray(np.where(np.asarray(mask)[..., None], rng.standard_normal((n, t, 2)), 0.0))
-    ll = jax.vmap(_emission_ll, in_axes=(None, 0, None))(params, x, None)
+    return params, x, mask, jax.vmap(_emission_ll, in_axes=(None, 0, None))(params, x, None)
+
+
+@pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)
+def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
+    """The batch E-step's smoother (transition counts summed over the batch) gives each sequence's
+    log normalisers and smoothed probabilities and the sum of the per-sequence transition counts, on
+    a ragged batch."""
+    from posehmm.hmm._batched import batch_smoother_summed
+
+    params, x, mask, ll = _ragged_smoother_batch(n)
     log_c, gamma, r1, counts = batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, mask)
     post = jax.vmap(hmm.posteriors, in_axes=(None, 0, 0))(params, x, mask)
     np.testing.assert_allclose(np.asarray(log_c), np.asarray(post.log_normalizers), rtol=1e-12, atol=1e-12)
@@ -428,6 +435,14 @@ def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
     np.testing.assert_allclose(np.asarray(params.transition_matrix * counts),
                                np.asarray(jnp.sum(post.transition_counts, axis=0)), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(np.asarray(r1 * params.initial_probs), np.asarray(gamma[:, 0]), rtol=1e-10, atol=1e-12)
+
+
+def test_batch_smoother_summed_derivative_is_the_per_sequence_codes():
+    """The derivative of the batch smoother's summed counts equals that of the per-sequence posteriors
+    (its tangent is the per-sequence code's whatever the batch size, so one size is checked)."""
+    from posehmm.hmm._batched import batch_smoother_summed
+
+    params, x, mask, ll = _ragged_smoother_batch(5)
 
     def total(a):
         return jnp.sum(batch_smoother_summed(a, params.initial_probs, ll, mask)[3] * a)
