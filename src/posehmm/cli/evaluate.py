@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
 
 

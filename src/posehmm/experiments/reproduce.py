@@ -24,7 +24,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -371,7 +370,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from ..datasets import cmu_trials, resolve_root
+    from ..datasets import resolve_root
 
     cfg = config or ReproduceConfig()
     cfg.validate()
