@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     from posehmm.data.preprocess import Pipeline, PreprocessConfig
     from posehmm.datasets import load_cmu
     from posehmm.learn import adversarial as adv
-    from posehmm.models.generator import to_unconstrained
+    from posehmm.learn.generator import to_unconstrained
     from posehmm.models.hhmm import HHMM
 
     motions = load_cmu("walking", root=args.data, subjects=[35], trials=range(1, 11))

@@ -3,6 +3,10 @@
 A script, never a test. One synthetic data set per configuration (a random diagonal-Gaussian HMM,
 fixed seed), timed after warm-up; compile time (first call minus the median) is reported apart.
 
+hmmlearn is timed in both documented ``implementation`` settings of ``GaussianHMM``, ``"log"`` (its
+default) and ``"scaling"`` (documented as generally faster), as the peers ``hl-log`` and
+``hl-scaling``; each task also prints posehmm's ratio against the faster of the two.
+
 Tasks: log-likelihood, posteriors, one EM step (closed-form M-step), gradient of the batch's total
 log-likelihood (posehmm ``batch_loglik_grad`` "fisher"; dynamax ``jax.grad``; hmmlearn has none) and
 Viterbi. Configurations ``(N, T, D, Q)``:
@@ -179,7 +183,7 @@ def bench_posehmm(true_params, x_np, dtype, repeats):
     import jax.numpy as jnp
     import numpy as np
 
-    from posehmm.gradients import batch_loglik_grad
+    from posehmm.hmm.gradients import batch_loglik_grad
     from posehmm.hmm import HMMParams, log_likelihood, posteriors, viterbi
     from posehmm.learn.em import em_step
 
@@ -210,7 +214,10 @@ def bench_posehmm(true_params, x_np, dtype, repeats):
     return res, ll, states
 
 
-def bench_hmmlearn(true_params, x_np, repeats):
+HMMLEARN_IMPLS = ("log", "scaling")   # GaussianHMM(implementation=...): both documented settings
+
+
+def bench_hmmlearn(true_params, x_np, repeats, implementation="log"):
     import numpy as np
     from hmmlearn.hmm import GaussianHMM
 
@@ -222,7 +229,7 @@ def bench_hmmlearn(true_params, x_np, repeats):
 
     def model(n_iter=1):
         m = GaussianHMM(n_components=q, covariance_type="diag", n_iter=n_iter, init_params="", params="stmc",
-                        tol=0.0)
+                        tol=0.0, implementation=implementation)
         m.startprob_, m.transmat_, m.means_, m.covars_ = pi, a, means, sigma**2
         m.n_features = d
         return m
@@ -281,7 +288,7 @@ def bench_grad_methods(dtype, repeats, qs, seed, n: int = GRAD_N):
     import jax.numpy as jnp
     import numpy as np
 
-    from posehmm.gradients import loglik_grad
+    from posehmm.hmm.gradients import loglik_grad
     from posehmm.hmm import HMMParams
 
     rows = []
@@ -342,32 +349,38 @@ def run_dtype(args, dtype: str) -> None:
         n, t, d, q = CONFIGS[cfg]
         true_params, x = make_data(cfg, args.seed)
         ph, ll_p, st_p = bench_posehmm(true_params, x, dtype, args.repeats)
-        hl = dy = None
-        if not args.no_peers:
-            hl, ll_h, st_h = bench_hmmlearn(true_params, x, args.repeats)
+        hl, dy = {}, None
+        if not args.no_peers:   # both hmmlearn settings: the same model and the same data
+            hl = {impl: bench_hmmlearn(true_params, x, args.repeats, impl) for impl in HMMLEARN_IMPLS}
         if have_dynamax:
             dy, ll_d = bench_dynamax(true_params, x, dtype, args.repeats)
         print(f"\n[{cfg}] N={n} T={t} D={d} Q={q} {dtype}: median ms over >= {args.repeats} calls "
               f"after warm-up (n = posehmm's timed calls: >= {MIN_TIMED_S} s of them, at most {MAX_TIMED_CALLS}); "
               "(cmp) = compile s (first call minus median); "
-              "(cpu) = process CPU time; x = peer/posehmm; bound = time*peak/FLOPs")
-        print(f"{'task':<11}{'posehmm':>10}{'(cpu)':>9}{'(cmp)':>7}{'n':>5}{'hmmlearn':>10}{'x':>7}{'dynamax':>10}{'(cmp)':>7}"
-              f"{'x':>7}{'GFLOP':>8}{'GFLOP/s':>9}{'bound':>7}")
+              "(cpu) = process CPU time; x = peer/posehmm; x best = faster hmmlearn setting/posehmm "
+              "(which in parentheses); bound = time*peak/FLOPs")
+        print(f"{'task':<11}{'posehmm':>10}{'(cpu)':>9}{'(cmp)':>7}{'n':>5}{'hl-log':>10}{'x':>7}{'hl-scaling':>11}{'x':>7}"
+              f"{'x best':>9} {'(which hl)':<10}{'dynamax':>10}{'(cmp)':>7}{'x':>7}{'GFLOP':>8}{'GFLOP/s':>9}{'bound':>7}")
         for task in TASKS:
             first, med, cpu, n_timed = ph[task]
-            h = hl.get(task) if hl else None
+            hs = {impl: r[0].get(task) for impl, r in hl.items()}
             dd = dy.get(task) if dy else None
             fl = useful_flops(task, n, t, d, q)
             line = f"{task:<11}{fmt_ms(med):>10}{fmt_ms(cpu):>9}{max(first - med, 0):7.2f}{n_timed:5d}"
-            line += f"{fmt_ms(h[1] if h else None):>10}{(h[1] / med if h else float('nan')):7.1f}"
+            for impl, width in zip(HMMLEARN_IMPLS, (10, 11)):
+                h = hs.get(impl)
+                line += f"{fmt_ms(h[1] if h else None):>{width}}{(h[1] / med if h else float('nan')):7.1f}"
+            timed = {impl: h[1] for impl, h in hs.items() if h}
+            best = min(timed, key=timed.get) if timed else None
+            line += f"{timed[best] / med:9.1f} {'(' + best + ')':<10}" if best else f"{'nan':>9}{'':11}"
             line += f"{fmt_ms(dd[1] if dd else None):>10}"
             line += f"{(max(dd[0] - dd[1], 0) if dd else float('nan')):7.2f}{(dd[1] / med if dd else float('nan')):7.1f}"
             line += f"{fl / 1e9:8.3f}{fl / med / 1e9:9.1f}{med * peak * 1e9 / fl:7.1f}"
             print(line.replace("nan", "  -"))
         agree = []
-        if hl:
-            agree.append(f"|ll_posehmm - ll_hmmlearn|/|ll| = {abs(ll_p - ll_h) / abs(ll_h):.2e}")
-            agree.append(f"viterbi paths equal hmmlearn on {np.mean(st_p == st_h) * 100:.2f}% of frames")
+        for impl, (_, ll_h, st_h) in hl.items():
+            agree.append(f"|ll_posehmm - ll_hmmlearn-{impl}|/|ll| = {abs(ll_p - ll_h) / abs(ll_h):.2e}")
+            agree.append(f"viterbi paths equal hmmlearn-{impl} on {np.mean(st_p == st_h) * 100:.2f}% of frames")
         if dy:
             agree.append(f"|ll_posehmm - ll_dynamax|/|ll| = {abs(ll_p - ll_d) / abs(ll_d):.2e}")
         print(f"log-likelihood {ll_p:.6e}; " + "; ".join(agree))

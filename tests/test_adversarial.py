@@ -16,8 +16,8 @@ from scipy.special import digamma
 
 from posehmm.errors import InvalidValueError, ShapeError
 from posehmm.learn import adversarial as adv
-from posehmm.models import generator as G
-from posehmm.models.hyper import HHMMHyper
+from posehmm.learn import generator as G
+from posehmm.params import HHMMHyper
 
 # Two-sided z-test threshold for Monte Carlo checks: P(|z| > 5.5) = 3.8e-8 per component, ~1e-6
 # over every component tested in this file.

@@ -117,3 +117,23 @@ def test_cli_on_real_files(data_root, tmp_path, capsys):
                  "--key-frames", "3", "--dpi", "30"]) == 0
     with Image.open(png) as im:
         assert im.size[0] > im.size[1]
+
+
+def test_failed_write_leaves_nothing_and_keeps_an_old_file(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from posehmm._files import default_file_mode
+
+    pos, parents = _pendulum(4)
+    out = animate_positions(pos, parents, tmp_path / "p.png", key_frames=2, dpi=20)
+    assert (out.stat().st_mode & 0o777) == default_file_mode()
+    before = out.read_bytes()
+
+    def boom(self, *args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(Figure, "savefig", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        animate_positions(pos, parents, out, key_frames=2, dpi=20)
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]  # no temporary file left

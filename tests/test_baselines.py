@@ -261,7 +261,7 @@ def test_save_load_gives_identical_predictions(name, train_data, test_data, tmp_
     x = test_data[0]
     observed = hide_first_half(x)
     np.testing.assert_array_equal(again.reconstruct(x, observed), model.reconstruct(x, observed))
-    np.testing.assert_array_equal(np.stack(again.sample(3, 3, 20)), np.stack(model.sample(3, 3, 20)))
+    np.testing.assert_array_equal(again.sample(3, 3, 20).x, model.sample(3, 3, 20).x)
     arrays, config = model.to_arrays()
     rebuilt = METHODS[name].from_arrays(arrays, config)
     np.testing.assert_array_equal(rebuilt.reconstruct(x, observed), model.reconstruct(x, observed))
@@ -270,10 +270,10 @@ def test_save_load_gives_identical_predictions(name, train_data, test_data, tmp_
 @pytest.mark.parametrize("name", LEARN)
 def test_sample_shapes_seeds_and_determinism(name, train_data):
     model = fitted(name, train_data)
-    a = model.sample(7, 3, 20)
+    a = model.sample(7, 3, 20).x
     assert len(a) == 3 and all(s.shape == (20, D) and np.all(np.isfinite(s)) for s in a)
-    np.testing.assert_array_equal(np.stack(a), np.stack(model.sample(7, 3, 20)))
-    assert not np.array_equal(np.stack(a), np.stack(model.sample(8, 3, 20)))
+    np.testing.assert_array_equal(a, model.sample(7, 3, 20).x)
+    assert not np.array_equal(a, model.sample(8, 3, 20).x)
     # the generated motion keeps moving (does not collapse to a constant pose)
     assert np.mean([s.std(axis=0).mean() for s in a]) > 0.3
 
@@ -389,4 +389,4 @@ def test_short_fit_on_cmu_walking_is_finite(name, data_root):
     observed[:30, :6] = False
     filled = model.reconstruct(x, observed)
     assert filled.shape == x.shape and np.all(np.isfinite(filled))
-    assert all(np.all(np.isfinite(s)) for s in model.sample(0, 2, 30))
+    assert all(np.all(np.isfinite(s)) for s in model.sample(0, 2, 30).x)

@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 
-from posehmm.cli import fit as cli_fit
 from posehmm.cli.main import build_parser, main
 
 WALK = [f"35_{i:02d}" for i in range(1, 11)]
@@ -32,7 +31,7 @@ def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root, walking_f
     assert files == walking_files(data_root)
     assert rc == 0, err
     summary = json.loads(out)
-    assert summary["method"] == "ml" and summary["states"] == 5 and summary["num_sequences"] == 10
+    assert summary["method"] == "hhmm-m" and summary["states"] == 5 and summary["num_sequences"] == 10
     assert np.isfinite(summary["objective"]) and summary["iterations"] >= 1 and summary["seconds"] > 0
     assert "fit ml Q=5" in err                                              # progress on stderr
 
@@ -108,10 +107,20 @@ def test_user_errors_are_one_line(tmp_path, capsys):
 
 
 def test_method_dispatch_is_extensible(monkeypatch):
-    monkeypatch.setitem(cli_fit.TRAINERS, "adversarial", "posehmm.cli.fit:train_hmm")
-    assert cli_fit.resolve_trainer("adversarial") is cli_fit.train_hmm
+    """A kind registered with the registry is a --method choice and is built by registry.create."""
+    from posehmm import registry
+    from posehmm.models.gaussian_hmm import GaussianHMM
+
+    monkeypatch.setattr(registry, "_KINDS", dict(registry._KINDS))
+    monkeypatch.setattr(registry, "_ALIASES", dict(registry._ALIASES))
+    monkeypatch.setattr(registry, "_CLASSES", dict(registry._CLASSES))
+    registry.declare("my-hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="Mine", aliases=("mine",))
+    assert registry.model_class("mine") is GaussianHMM and registry.canonical("mine") == "my-hmm"
+    assert isinstance(registry.create("my-hmm", num_states=3, seed=0), GaussianHMM)
     parser = build_parser()
+    args = parser.parse_args(["fit", "demo", "--method", "mine", "--out", "m.npz"])
+    assert args.method == "mine"
     args = parser.parse_args(["fit", "demo", "--method", "adversarial", "--out", "m.npz"])
-    assert args.method == "adversarial"
+    assert args.method == "adversarial" and registry.canonical(args.method) == "hhmm-a"
     help_text = parser.format_help()
     assert "fit" in help_text and "score" in help_text and "sample" in help_text

@@ -107,7 +107,7 @@ def _hmmlearn_model(params):
 
 
 # The first case is long (the shapes of test_long_sequence_finite_and_chunked, so their programs are shared);
-# the second has Q >= 24 states, so its Viterbi is the recomputed-back-pointer form (hmm._batched).
+# the second has Q >= 24 states, so its Viterbi is the recomputed-back-pointer form (hmm.kernels).
 @pytest.mark.parametrize("q,d,t,seed", [(4, 3, 100_000, 0), (25, 5, 150, 1)])
 def test_hmmlearn_oracle(q, d, t, seed):
     params = _params(seed, q, d)
@@ -409,7 +409,7 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
 def _ragged_smoother_batch(n):
     """``(params, x, mask, ll)``: a ragged batch of ``n`` sequences (T <= 12, Q = 3, D = 2) and its
     emission log-likelihoods."""
-    from posehmm.hmm.emissions import _emission_ll
+    from posehmm.hmm.emissions import emission_kernel
 
     rng = np.random.default_rng(11)
     params = _params(5, 3, 2)
@@ -417,7 +417,7 @@ def _ragged_smoother_batch(n):
     lengths = rng.integers(1, t + 1, n)
     mask = jnp.asarray(np.arange(t)[None] < lengths[:, None])
     x = jnp.asarray(np.where(np.asarray(mask)[..., None], rng.standard_normal((n, t, 2)), 0.0))
-    return params, x, mask, jax.vmap(_emission_ll, in_axes=(None, 0, None))(params, x, None)
+    return params, x, mask, jax.vmap(emission_kernel, in_axes=(None, 0, None))(params, x, None)
 
 
 @pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)
@@ -425,7 +425,7 @@ def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
     """The batch E-step's smoother (transition counts summed over the batch) gives each sequence's
     log normalisers and smoothed probabilities and the sum of the per-sequence transition counts, on
     a ragged batch."""
-    from posehmm.hmm._batched import batch_smoother_summed
+    from posehmm.hmm.kernels import batch_smoother_summed
 
     params, x, mask, ll = _ragged_smoother_batch(n)
     log_c, gamma, r1, counts = batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, mask)
@@ -440,7 +440,7 @@ def test_batch_smoother_summed_equals_per_sequence_posteriors(n):
 def test_batch_smoother_summed_derivative_is_the_per_sequence_codes():
     """The derivative of the batch smoother's summed counts equals that of the per-sequence posteriors
     (its tangent is the per-sequence code's whatever the batch size, so one size is checked)."""
-    from posehmm.hmm._batched import batch_smoother_summed
+    from posehmm.hmm.kernels import batch_smoother_summed
 
     params, x, mask, ll = _ragged_smoother_batch(5)
 
@@ -519,11 +519,11 @@ def _ragged_batch(n, per_sequence_params, q=3, d=2, t=17):
 @pytest.mark.parametrize("n, per_sequence_params", [pytest.param(5, False, marks=pytest.mark.slow), (40, False),
                                                      pytest.param(6, True, marks=pytest.mark.slow)])
 def test_batch_rules_equal_per_sequence_scans(n, per_sequence_params):
-    """Under ``jax.vmap`` the scans run in their batch layout (``hmm._batched``): row updates below
+    """Under ``jax.vmap`` the scans run in their batch layout (``hmm.kernels``): row updates below
     the matrix-product batch size, a (Q, Q) @ (Q, N) product above it, Q multiply-adds of rows for
     per-sequence matrices. Each must equal the per-sequence scans, run one sequence at a time, on a
     ragged batch with a forbidden transition."""
-    from posehmm.hmm._batched import _MATMUL_MIN_BATCH
+    from posehmm.hmm.kernels import _MATMUL_MIN_BATCH
 
     assert (n >= _MATMUL_MIN_BATCH) == (n == 40)
     params, x, mask = _ragged_batch(n, per_sequence_params)
@@ -605,7 +605,7 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     shifted back over the second: every vmapped kernel and the batch EM step must still equal the
     per-sequence computation. (Shapes unique to this test, so no cached program skips the blocks.)"""
     from posehmm.gradients import loglik_grad
-    from posehmm.hmm import _batched
+    from posehmm.hmm import kernels
     from posehmm.learn.em import em_step
 
     q, d, t, n = 3, 5, 19, 7
@@ -616,7 +616,7 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     x, mask = hmm.pad_batch([_data(30 + i, params, int(ln)) for i, ln in enumerate(lengths)])
     x = jnp.asarray(x)
     per_seq = t * d * 8
-    monkeypatch.setattr(_batched, "_BLOCK_BYTES", 3 * per_seq)
+    monkeypatch.setattr(kernels, "_BLOCK_BYTES", 3 * per_seq)
     fns = {   # the emission's blocks (every kernel shares them) and the moments' blocks
         "posteriors": hmm.posteriors,
         "fisher": lambda p, xx, mm: loglik_grad(p, xx, mm, method="fisher"),
@@ -643,7 +643,7 @@ def test_viterbi_recomputed_back_pointers_equal_stored_ones(per_sequence_params)
     must return the stored-back-pointer path exactly, ties included (quantised log-likelihoods and
     equal transition entries make many), on a ragged batch with forbidden transitions, and per
     sequence under ``lax.map`` too."""
-    from posehmm.hmm import _batched as B
+    from posehmm.hmm import kernels as B
 
     n, t, q = 6, 23, 5
     rng = np.random.default_rng(3)
@@ -695,7 +695,7 @@ def test_tune_malloc_applies_on_glibc_and_can_be_declined(monkeypatch):
 def test_tree_first_argmax_equals_argmax_on_ties(q):
     """The pairwise-tree max and first argmax of the Viterbi steps equal ``max`` and ``argmax`` over
     rows, with many exact ties (integer values and -inf, whole columns of -inf included)."""
-    from posehmm.hmm._batched import _first_argmax_rows, _max_rows
+    from posehmm.hmm.kernels import _first_argmax_rows, _max_rows
 
     rng = np.random.default_rng(q)
     v = rng.choice(np.array([0.0, 1.0, 2.0, -np.inf]), size=(q, 64))

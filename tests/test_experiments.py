@@ -20,7 +20,7 @@ import pytest
 
 from posehmm.experiments.protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe
 from posehmm.models.hhmm import HHMM
-from posehmm.models.hyper import HHMMHyper
+from posehmm.params import HHMMHyper
 
 Q, D = 5, 48                # the walking model's states and features
 T_REC = 96                  # 35_09 at 30 fps: the evaluate tests' single-sequence MAP-EM and imputation

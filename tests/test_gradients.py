@@ -11,10 +11,10 @@ import pytest
 from posehmm.errors import InvalidValueError, PosehmmError, ShapeError
 from posehmm.gradients import METHODS, logit_grads, loglik_grad, softmax_logit_grad
 from posehmm.hmm import HMMParams, pad_batch
-from posehmm.hmm.inference import _log_likelihood
+from posehmm.hmm.inference import log_likelihood_kernel
 
 Q, D, T = 3, 2, 12
-_ll_jit = jax.jit(_log_likelihood)   # unvalidated: lets finite differences leave the simplex
+_ll_jit = jax.jit(log_likelihood_kernel)   # unvalidated: lets finite differences leave the simplex
 
 
 @pytest.fixture(scope="module")
@@ -238,14 +238,14 @@ def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
     name the sequence."""
     from posehmm.errors import InvalidValueError, ShapeError
     from posehmm.gradients import batch_loglik_grad
-    from posehmm.hmm import _batched, random_params
+    from posehmm.hmm import kernels, random_params
 
     q, d, t, n = 3, 4, 13, 5
     params = random_params(jax.random.PRNGKey(5), q, d, dtype=jnp.float64)
     rng = np.random.default_rng(5)
     seqs = [rng.standard_normal((int(ln), d)) + 100.0 for ln in [t, 1, 7, t, 4]]
     if blocks:   # ~2 sequences a block; a padded length of its own, so no program cached without blocks is reused
-        monkeypatch.setattr(_batched, "_BLOCK_BYTES", 2 * t * d * 8)
+        monkeypatch.setattr(kernels, "_BLOCK_BYTES", 2 * t * d * 8)
     xb, mb = pad_batch(seqs, max_len=t + 2 if blocks else t, dtype=np.float64)
     t = xb.shape[1]
     # per-sequence references on the padded rows: one program for all rows (that padding changes

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
 
 
 def default_file_mode() -> int:
@@ -16,25 +19,61 @@ def default_file_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write(path, write, mode: str = "wb"):
-    """Write a file atomically: ``write(f)`` fills a temporary file in the same folder, which then
-    replaces ``path`` (``os.replace``). On any error the temporary file is removed and ``path`` is
-    untouched. Returns ``path`` as a :class:`~pathlib.Path`."""
-    import tempfile
-    from pathlib import Path
+def _remove_quietly(path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
+
+def atomic_write(path, write, mode: str = "wb", *, encoding: str | None = None, newline: str | None = None):
+    """Write a file atomically: ``write(f)`` fills a temporary file in the same folder, which is
+    flushed, ``fsync``-ed and then replaces ``path`` (``os.replace``). On any error the temporary
+    file is removed and ``path`` is untouched. ``encoding`` and ``newline`` are passed to
+    :func:`open` (text modes). Returns ``path`` as a :class:`~pathlib.Path`."""
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
     try:
         os.chmod(tmp, default_file_mode())
-        with os.fdopen(fd, mode) as f:
+        with os.fdopen(fd, mode, encoding=encoding, newline=newline) as f:
             write(f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, p)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _remove_quietly(tmp)
         raise
     return p
+
+
+def atomic_write_text(path, text: str, newline: str = "\n") -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_write`), creating missing
+    parent folders. ``newline`` translates each ``"\\n"`` written (as :func:`open`)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(p, lambda f: f.write(text), "w", encoding="utf-8", newline=newline)
+
+
+@contextmanager
+def atomic_path(path):
+    """Context manager for writers that need a file name rather than a file object.
+
+    Yields a temporary :class:`~pathlib.Path` in the folder of ``path`` (created if missing) with
+    the same suffix (so tools that pick the format from the extension work) and mode
+    :func:`default_file_mode`. When the block ends without error the temporary file replaces
+    ``path`` (``os.replace``); on any error it is removed and ``path`` is untouched.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
+    os.close(fd)
+    try:
+        os.chmod(tmp, default_file_mode())
+        yield Path(tmp)
+        os.replace(tmp, p)
+    except BaseException:
+        _remove_quietly(tmp)
+        raise
 
 
 def atomic_savez(path, arrays: dict):

@@ -125,3 +125,60 @@ def check_inputs(params, x, mask=None, observed=None, *, validate_params: bool =
         check_mask("mask", mask, t)
     if observed is not None:
         check_observed("observed", observed, (t, d))
+
+
+def check_sequences(sequences, *, name: str = "sequences", emission_dim: int | None = None, min_frames: int = 1,
+                    finite: bool = True, allow_single: bool = True) -> list[np.ndarray]:
+    """The one validator of a list of ``(T_n, D)`` sequences; returns them as NumPy arrays.
+
+    Checks: a list (or, with ``allow_single``, one ``(T, D)`` array), not empty; every item numeric,
+    2-D, with ``T_n >= max(1, min_frames)`` frames, the same ``D >= 1`` (``emission_dim`` when given)
+    and, with ``finite``, no NaN or inf. Errors name the item (``sequences[3]``) and what was expected.
+    """
+    if not isinstance(sequences, (list, tuple)) and hasattr(sequences, "shape") and np.ndim(sequences) == 2:
+        if not allow_single:
+            raise ShapeError(f"{name} must be a list of (T, D) arrays, got one array of shape {_shape(sequences)}; "
+                             "wrap it in a list")
+        sequences = [sequences]
+    try:
+        seqs = list(sequences)
+    except TypeError:
+        raise ShapeError(f"{name} must be a list of (T, D) arrays, got {type(sequences).__name__}") from None
+    if not seqs:
+        raise InvalidValueError(f"{name} is empty; expected at least one sequence of shape (T, D)")
+    out, d = [], emission_dim
+    for n, s in enumerate(seqs):
+        a = np.asarray(s)
+        item = f"{name}[{n}]"
+        if a.dtype.kind not in "fiub":
+            raise InvalidValueError(f"{item} must be numeric, got dtype {a.dtype}")
+        if a.ndim != 2:
+            raise ShapeError(f"{item} must be a 2-D array (num_timesteps, emission_dim), got shape {a.shape}")
+        t, dn = a.shape
+        if d is None:
+            d = dn
+        if dn != d or dn == 0:
+            what = f"the model's emission_dim={d}" if emission_dim is not None else f"{d} like {name}[0]"
+            raise ShapeError(f"{item} has {dn} channels but expected {what}")
+        if t == 0:
+            raise InvalidValueError(f"{item} is empty (0 frames); expected at least one frame")
+        if t < min_frames:
+            raise InvalidValueError(f"{item} has {t} frames; this model needs at least {min_frames}")
+        if finite:
+            check_observations(item, a)
+        out.append(a)
+    return out
+
+
+def check_batch_mask(name: str, mask) -> np.ndarray:
+    """Validate an ``(N, T)`` right-padded mask of a padded batch (each row: valid frames first,
+    at least one); returns it as bool."""
+    m = np.asarray(mask)
+    if m.ndim != 2:
+        raise ShapeError(f"{name} must have shape (N, T), got {m.shape}")
+    m = m.astype(bool)
+    if not np.all(m[:, 0]):
+        raise InvalidValueError(f"{name} masks out the first frame of sequence {int(np.argmin(m[:, 0]))}")
+    if np.any(m[:, 1:] & ~m[:, :-1]):
+        raise InvalidValueError(f"{name} must be right-padded: valid frames first, then padding")
+    return m

@@ -23,6 +23,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .data.cmu import CMU_ACTIONS
 from .data.motion import Motion
 from .errors import DataFormatError, InvalidValueError
 
@@ -38,13 +39,6 @@ __all__ = [
     "load_mhad",
     "demo_dataset",
 ]
-
-# Action -> CMU trial ids (from the CMU motion index; only the trials this project uses).
-CMU_ACTIONS: dict[str, tuple[str, ...]] = {
-    "walking": tuple(f"35_{i:02d}" for i in [*range(1, 17), *range(28, 35)]) + ("02_02",),
-    "running": tuple(f"35_{i:02d}" for i in range(17, 27)) + ("09_07",),
-    "boxing": ("13_17",),
-}
 
 # mocap6 (Fox, Hughes, Sudderth & Jordan 2014): label values of its truelabels files.
 MOCAP6_LABELS = {1: "JumpJack", 2: "Jog", 3: "Squat", 4: "KneeRaise", 5: "ArmCircle", 6: "Twist",

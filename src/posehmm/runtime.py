@@ -1,4 +1,4 @@
-"""Process settings that make the engine's repeated calls fast: :func:`tune_malloc`."""
+"""Process settings: :func:`tune_malloc` (fast repeated engine calls) and :func:`enable_x64` (float64)."""
 
 from __future__ import annotations
 
@@ -47,3 +47,26 @@ def tune_malloc(trim_threshold: int = TRIM_THRESHOLD, mmap_threshold: int = MMAP
     trim_ok = mallopt(_M_TRIM_THRESHOLD, min(int(trim_threshold), c_int_max))
     mmap_ok = mallopt(_M_MMAP_THRESHOLD, min(int(mmap_threshold), c_int_max))
     return bool(trim_ok) and bool(mmap_ok)
+
+
+def enable_x64() -> None:
+    """Compute in float64 (JAX's ``jax_enable_x64``): the one place posehmm switches it on.
+
+    The ``posehmm`` command calls it before every command that computes, so its numbers are
+    float64 (the paper's protocol and the tests' oracles). Library functions never flip it; a
+    Python user decides, as with any JAX program.
+    """
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
+def require_x64(what: str) -> None:
+    """Raise :class:`~posehmm.errors.InvalidValueError` unless float64 is on (for float64-only protocols)."""
+    import jax
+
+    from .errors import InvalidValueError
+
+    if not jax.config.read("jax_enable_x64"):
+        raise InvalidValueError(f"{what} computes in float64; call posehmm.runtime.enable_x64() first "
+                                "(the posehmm command does)")

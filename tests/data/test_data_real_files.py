@@ -1,4 +1,7 @@
-"""Every real mocap file under ../shared/data: frame counts, kinematics, round trips."""
+"""Every known real mocap file under ../shared/data: frame counts, kinematics, round trips.
+
+The data set may grow: files not listed here are allowed, but every listed one must be present.
+"""
 
 from pathlib import Path
 
@@ -12,7 +15,10 @@ from posehmm.data.writers import format_amc, format_asf, format_bvh
 # Frame counts from shared/data/README.md.
 AMC_FRAMES = {"35_01": 358, "35_02": 406, "35_03": 427, "35_04": 433, "35_05": 427, "35_06": 438, "35_07": 360,
               "35_08": 455, "35_09": 384, "35_10": 432, "35_17": 167, "35_18": 175, "35_20": 163, "09_07": 138,
-              "02_02": 298, "13_17": 4840}
+              "02_02": 298, "13_17": 4840, "02_01": 343, "02_03": 173, "02_05": 1854, "16_15": 471}
+ASF_SUBJECTS = ("02", "09", "13", "16", "35")
+# (frames, channels) of the BVH files in cmu_mocap/bvh/.
+BVH_FRAMES = {"16_15": (471, 90)}
 MOCAP6_FRAMES = {"13_29": 4592, "13_30": 2465, "14_14": 4653}
 EXPMAP_FRAMES = {"train/walking/walking_1.txt": 343, "train/walking/walking_2.txt": 598,
                  "train/walking/walking_3.txt": 494, "train/walking/walking_4.txt": 316,
@@ -28,9 +34,9 @@ EXPMAP_FRAMES = {"train/walking/walking_1.txt": 343, "train/walking/walking_2.tx
 def amc_motions(data_root):
     """Every CMU AMC: asf_amc/ with its own subject's ASF, mocap6/ with 35.asf."""
     d = data_root / "cmu_mocap" / "asf_amc"
-    found = sorted(p.stem for p in d.glob("*.amc"))
-    assert found == sorted(AMC_FRAMES), f"unexpected AMC set in {d}: {found}"
-    skeletons = {s: read_asf(d / f"{s}.asf") for s in ("02", "09", "13", "35")}
+    missing = sorted(set(AMC_FRAMES) - {p.stem for p in d.glob("*.amc")})
+    assert not missing, f"AMC files missing from {d}: {missing}"
+    skeletons = {s: read_asf(d / f"{s}.asf") for s in ASF_SUBJECTS}
     out = {stem: read_amc(d / f"{stem}.amc", skeletons[stem.split("_")[0]]) for stem in AMC_FRAMES}
     m6 = data_root / "cmu_mocap" / "mocap6" / "amc"
     out.update({stem: read_amc(m6 / f"{stem}.amc", skeletons["35"]) for stem in MOCAP6_FRAMES})
@@ -66,7 +72,9 @@ def test_bone_lengths_constant_over_every_frame_of_every_file(amc_motions):
 
 
 def test_rest_pose_matches_skeleton_offsets(data_root):
-    for asf in sorted((data_root / "cmu_mocap" / "asf_amc").glob("*.asf")):
+    found = sorted((data_root / "cmu_mocap" / "asf_amc").glob("*.asf"))
+    assert {f"{s}.asf" for s in ASF_SUBJECTS} <= {p.name for p in found}
+    for asf in found:
         sk = read_asf(asf)
         assert len(sk.channel_names) == 62 and sk.num_joints == 31
         rest = sk.rest_positions()
@@ -119,8 +127,8 @@ def test_bvh_export_of_real_amc_keeps_positions_and_round_trips(amc_motions):
 
 def test_every_expmap_file(data_root):
     d = data_root / "cmu_mocap" / "expmap_convseq2seq"
-    found = sorted(str(p.relative_to(d)) for p in d.glob("*/*/*.txt"))
-    assert found == sorted(EXPMAP_FRAMES)
+    found = {p.relative_to(d).as_posix() for p in d.glob("*/*/*.txt")}
+    assert set(EXPMAP_FRAMES) <= found, sorted(set(EXPMAP_FRAMES) - found)
     for rel, frames in EXPMAP_FRAMES.items():
         m = read_expmap(d / rel)
         assert m.num_frames == frames, rel
@@ -156,3 +164,40 @@ def test_read_motion_dispatches_on_real_files(data_root):
     mhad = data_root / "berkeley_mhad" / "mocap" / "moc_s01_a01_r01.txt"
     m = read_motion(mhad)
     assert m.meta["format"] == "mhad" and Path(m.source) == mhad
+
+
+def test_new_amc_files_read_with_read_motion(data_root, amc_motions):
+    """02_01, 02_03, 02_05 (subject 02's ASF) and 16_15 (16.asf), found beside them by read_motion."""
+    d = data_root / "cmu_mocap" / "asf_amc"
+    for stem in ("02_01", "02_03", "02_05", "16_15"):
+        m = read_motion(d / f"{stem}.amc")
+        assert m.num_frames == AMC_FRAMES[stem] and m.num_channels == 62, stem
+        assert m.meta["format"] == "amc" and Path(m.meta["asf"]).name == f"{stem.split('_')[0]}.asf"
+        np.testing.assert_array_equal(m.channels, amc_motions[stem].channels)
+    # Values of the first frame as printed in 16_15.amc.
+    np.testing.assert_array_equal(amc_motions["16_15"].channels[0, :6],
+                                  [1.22935, 17.2598, -26.9208, 0.489518, -4.81374, -3.87663])
+
+
+def test_every_bvh_file(data_root):
+    d = data_root / "cmu_mocap" / "bvh"
+    missing = sorted(set(BVH_FRAMES) - {p.stem for p in d.glob("*.bvh")})
+    assert not missing, f"BVH files missing from {d}: {missing}"
+    for stem, (frames, channels) in BVH_FRAMES.items():
+        m = read_motion(d / f"{stem}.bvh")
+        assert m.meta["format"] == "bvh" and (m.num_frames, m.num_channels) == (frames, channels), stem
+        assert m.frame_rate == pytest.approx(120.0, rel=1e-6)  # Frame Time 0.00833333
+        assert m.channel_names[:6] == ("root_tx", "root_ty", "root_tz", "root_rz", "root_rx", "root_ry")
+        assert np.isfinite(m.channels).all()
+        sk = m.skeleton
+        pos = sk.forward_kinematics(m)
+        assert pos.shape == (frames, sk.num_joints, 3) and np.isfinite(pos).all()
+        lengths = np.linalg.norm(pos[:, 1:] - pos[:, sk.parents[1:]], axis=-1)
+        np.testing.assert_allclose(lengths, np.broadcast_to(lengths[0], lengths.shape), atol=1e-9, err_msg=stem)
+
+
+def test_bvh_16_15_is_the_amc_in_centimetres(data_root, amc_motions):
+    """The MotionBuilder export's root translation is the AMC's, ASF units -> cm (x 2.54 / 0.45)."""
+    b = read_motion(data_root / "cmu_mocap" / "bvh" / "16_15.bvh")
+    a = amc_motions["16_15"]
+    np.testing.assert_allclose(b.channels[:, :3], a.channels[:, :3] * 2.54 / 0.45, rtol=0, atol=5e-3)

@@ -4,11 +4,12 @@ All three share the HHMM models' interface, so the experiment harness treats the
 
     model = METHODS["crbm"](num_hidden=100, seed=0).fit(sequences)   # list of (T_n, D) z-scored arrays
     filled = model.reconstruct(x, observed)                          # (T, D); observed entries kept
-    generated = model.sample(seed, num_sequences, num_timesteps)     # list of (T, D)
+    generated = model.sample(seed, num_sequences, num_timesteps).x   # (N, T, D)
     model.save("crbm.npz"); same = Baseline.load("crbm.npz")
 
-``sample`` returns generated frames only (the CRBM's and ERD's seed windows, drawn from the
-training data under the sample seed, are not included). There is no ``score``: none of the three
+They implement :class:`posehmm.models.base.MotionModel` and are registered kinds of
+:mod:`posehmm.registry`. ``sample`` returns generated frames only (the CRBM's and ERD's seed windows, drawn from the
+training data under the sample seed, are not included). ``score`` raises: none of the three
 has a likelihood comparable with the HMMs' (the CRBM's partition function is intractable, the ERD
 is a deterministic regressor, the GPDM is fitted by MAP over latents).
 
@@ -25,6 +26,7 @@ from .gpdm import GPDM
 __all__ = ["CRBM", "ERD", "GPDM", "METHODS", "Baseline", "FitInfo", "load"]
 
 METHODS: dict[str, type[Baseline]] = {"crbm": CRBM, "erd": ERD, "gpdm": GPDM}
+"""The baseline kinds (also in :mod:`posehmm.registry`)."""
 
 
 def load(path) -> Baseline:

@@ -17,7 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import InvalidValueError, ModelFileError, PosehmmError, ShapeError
+from .. import registry
+from .._random import as_key, host_rng
+from .._validate import check_sequences as _check_sequences
+from ..errors import InvalidValueError, ModelFileError, ShapeError
+from ..models.base import MotionModel, Samples
 
 __all__ = [
     "FitInfo",
@@ -51,31 +55,11 @@ class FitInfo:
     num_iters: int
     extra: dict = field(default_factory=dict)
 
-
-def as_key(seed_or_key) -> jax.Array:
-    """A PRNG key from an ``int`` seed or an existing key (raw ``uint32[2]`` or typed)."""
-    if isinstance(seed_or_key, (int, np.integer)) and not isinstance(seed_or_key, bool):
-        return jax.random.PRNGKey(int(seed_or_key))
-    if hasattr(seed_or_key, "dtype") and jnp.issubdtype(seed_or_key.dtype, jax.dtypes.prng_key):
-        return seed_or_key
-    try:
-        key = jnp.asarray(seed_or_key)
-    except TypeError:
-        raise InvalidValueError(f"seed must be an int or a JAX PRNG key, got {type(seed_or_key).__name__}") from None
-    if key.shape != (2,) or key.dtype != jnp.uint32:
-        raise InvalidValueError(f"seed must be an int or a JAX PRNG key, got {type(seed_or_key).__name__} "
-                                f"with shape {key.shape} and dtype {key.dtype}")
-    return key
-
-
-def host_rng(seed_or_key) -> np.random.Generator:
-    """A NumPy generator for host-side draws, seeded from an ``int`` or the words of a PRNG key."""
-    if isinstance(seed_or_key, (int, np.integer)) and not isinstance(seed_or_key, bool):
-        return np.random.default_rng(int(seed_or_key))
-    key = as_key(seed_or_key)
-    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        key = jax.random.key_data(key)
-    return np.random.default_rng(np.asarray(key, dtype=np.uint32).ravel().tolist())
+    def summary(self) -> dict:
+        """JSON-ready record in the form every model's ``info.summary()`` has."""
+        loss = [float(v) for v in np.ravel(self.loss)]
+        return {"objective": loss[-1] if loss else None, "objective_trace": loss,
+                "iterations": int(self.num_iters), "converged": True, "seconds": float(self.seconds)}
 
 
 def blas_single_thread():
@@ -102,35 +86,10 @@ def float_dtype(x) -> np.dtype:
 
 def check_sequences(sequences, *, min_frames: int = 2, emission_dim: int | None = None,
                     name: str = "sequences") -> list[np.ndarray]:
-    """Validate a list of ``(T_n, D)`` arrays (same D, finite, ``T_n >= min_frames``); returns float arrays."""
-    if isinstance(sequences, np.ndarray) and sequences.ndim == 2:
-        raise ShapeError(f"{name} must be a list of (T, D) arrays, got one array of shape {sequences.shape}; "
-                         f"wrap it in a list")
-    try:
-        seqs = list(sequences)
-    except TypeError:
-        raise ShapeError(f"{name} must be a list of (T, D) arrays, got {type(sequences).__name__}") from None
-    if not seqs:
-        raise InvalidValueError(f"{name} is empty; expected at least one (T, D) sequence")
-    out = []
-    for i, s in enumerate(seqs):
-        a = np.asarray(s)
-        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-            raise InvalidValueError(f"{name}[{i}] must be numeric, got dtype {a.dtype}")
-        if a.ndim != 2:
-            raise ShapeError(f"{name}[{i}] must be 2-D (num_timesteps, emission_dim), got shape {a.shape}")
-        d = emission_dim if emission_dim is not None else (out[0].shape[1] if out else a.shape[1])
-        if a.shape[1] != d or d == 0:
-            what = f"the model's emission_dim={d}" if emission_dim is not None else f"{name}[0]'s {d}"
-            raise ShapeError(f"{name}[{i}] has {a.shape[1]} channels but {what}")
-        if a.shape[0] < min_frames:
-            raise InvalidValueError(f"{name}[{i}] has {a.shape[0]} frames; this model needs at least {min_frames}")
-        if not np.all(np.isfinite(a)):
-            rows = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
-            raise InvalidValueError(f"{name}[{i}] has non-finite values in {rows.size} frame(s), first at frame "
-                                    f"{rows[0]}")
-        out.append(a if np.issubdtype(a.dtype, np.floating) else a.astype(np.float64))
-    return out
+    """:func:`posehmm._validate.check_sequences` for a baseline (a list, ``T_n >= min_frames``); float arrays."""
+    seqs = _check_sequences(sequences, name=name, emission_dim=emission_dim, min_frames=min_frames,
+                            allow_single=False)
+    return [a if np.issubdtype(a.dtype, np.floating) else a.astype(np.float64) for a in seqs]
 
 
 def check_reconstruct_inputs(x, observed, emission_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -187,14 +146,17 @@ def pick_seed_windows(rng: np.random.Generator, num_windows: int, num_sequences:
 # --------------------------------------------------------------------------- model files
 
 
-class Baseline:
-    """Mixin with the parts every baseline shares: fitted-state checks, save/load.
+class Baseline(MotionModel):
+    """The parts every baseline shares: fitted-state checks, sampling records, the model-file hooks.
 
-    Subclasses set :attr:`method` (the registry name), implement ``_config()`` (constructor
-    keyword arguments, JSON-able), ``_state_arrays()`` (fitted arrays) and ``_set_state(arrays)``.
+    Subclasses set :attr:`method` (the registry name, also ``kind``), implement ``_config()``
+    (constructor keyword arguments, JSON-able), ``_state_arrays()`` (fitted arrays),
+    ``_set_state(arrays)`` and ``_sample_list(key, n, T)``. None has a likelihood comparable
+    with the HMMs' (``has_likelihood = False``), so ``score`` raises.
     """
 
     method: ClassVar[str] = ""
+    has_likelihood: ClassVar[bool] = False
     info: FitInfo | None = None
     preprocessing: dict | None = None  # JSON-ready description of the data pipeline, kept in the file
 
@@ -216,6 +178,14 @@ class Baseline:
         xa, obs = check_reconstruct_inputs(x, observed, self.emission_dim)
         out = self._reconstruct_one(np.where(obs, xa, 0.0), obs)
         return np.where(obs, xa, out)
+
+    def sample(self, seed_or_key, num_sequences: int, num_timesteps: int, **options) -> Samples:
+        """Generate ``num_sequences`` sequences of ``num_timesteps`` frames: :class:`~posehmm.models.base.Samples`
+        with ``x (N, T, D)`` (no hidden states or per-sequence parameters). ``seed_or_key``: int or PRNG key."""
+        return Samples(np.stack(self._sample_list(seed_or_key, num_sequences, num_timesteps, **options)), None, None)
+
+    def _sample_list(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list:  # pragma: no cover
+        raise NotImplementedError
 
     def _config(self) -> dict[str, Any]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -270,21 +240,23 @@ class Baseline:
         model._fitted = True
         return model
 
-    def save(self, path, *, preprocessing: dict | None = None) -> None:
-        """Write the fitted model to ``path`` in the project's model-file format (atomic).
-
-        The file is :mod:`posehmm.models.io`'s ``.npz`` + JSON metadata with ``kind`` set to
-        :attr:`method`; ``preprocessing`` (a JSON-ready dict) overrides ``self.preprocessing``.
-        """
-        from ..models.io import write_model_file
-
+    def to_file(self) -> tuple[dict, dict]:
+        """:meth:`to_arrays` and the model-file metadata (see :mod:`posehmm.models.io`)."""
         arrays, config = self.to_arrays()
         first = next(iter(arrays.values()))
-        meta = {"emission_dim": int(self.emission_dim), "dtype": str(first.dtype), "config": config,
-                "seed": int(getattr(self, "seed", 0)),
-                "preprocessing": self.preprocessing if preprocessing is None else preprocessing,
-                "training": config.get("fit")}
-        write_model_file(path, self.method, arrays, meta)
+        return arrays, {"emission_dim": int(self.emission_dim), "dtype": str(first.dtype), "config": config,
+                        "seed": int(getattr(self, "seed", 0)), "training": config.get("fit")}
+
+    @classmethod
+    def from_file(cls, path, arrays: dict, meta: dict):
+        """Rebuild from a model file (the file's kind has picked the class)."""
+        config = meta.get("config")
+        if not isinstance(config, dict) or not isinstance(config.get("params"), dict):
+            raise ModelFileError(f"{path}: metadata lacks the model config")
+        try:
+            return cls.from_arrays(arrays, config)
+        except ModelFileError as exc:
+            raise ModelFileError(f"{path}: {exc}") from None
 
     @classmethod
     def load(cls, path):
@@ -293,27 +265,16 @@ class Baseline:
         Raises:
             ModelFileError: not a baseline model file, another method's file, or inconsistent arrays.
         """
-        from ..models.io import read_model_file
-        from . import METHODS
+        from ..models.io import load, read_model_file
 
-        kind, arrays, meta = read_model_file(path)
-        if kind not in METHODS:
+        kind, _, _ = read_model_file(path)
+        cls_of_kind = registry.model_class(kind) if kind in registry.kinds() else None
+        if cls_of_kind is None or not issubclass(cls_of_kind, Baseline):
             raise ModelFileError(f"{path}: model kind {kind!r} is not a baseline (expected one of "
-                                 f"{', '.join(METHODS)})")
+                                 f"{', '.join(k for k in registry.kinds() if not registry.info(k).uses_states)})")
         if cls is not Baseline and kind != cls.method:
             raise ModelFileError(f"{path}: holds a {kind!r} model, not {cls.method!r}")
-        config = meta.get("config")
-        if not isinstance(config, dict) or not isinstance(config.get("params"), dict):
-            raise ModelFileError(f"{path}: metadata lacks the model config")
-        try:
-            model = METHODS[kind].from_arrays(arrays, config)
-        except ModelFileError as exc:
-            raise ModelFileError(f"{path}: {exc}") from None
-        except (PosehmmError, TypeError, ValueError) as exc:
-            raise ModelFileError(f"{path}: invalid {kind} model ({exc})") from None
-        prep = meta.get("preprocessing")
-        model.preprocessing = prep if isinstance(prep, dict) else None
-        return model
+        return load(path)
 
 
 def timer() -> float:

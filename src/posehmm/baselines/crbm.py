@@ -36,6 +36,7 @@ import numpy as np
 from jax import lax
 
 from ..errors import InvalidValueError, ModelFileError
+from ..registry import register_kind
 from .common import (Baseline, FitInfo, check_sample_args, check_sequences,
                      choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
 
@@ -181,6 +182,7 @@ def _crbm_generate_frame(params, history, uniforms):
     return jnp.concatenate([v[:, None], history[:, :-1]], axis=1), v
 
 
+@register_kind("crbm")
 class CRBM(Baseline):
     """Conditional RBM with Gaussian visibles, binary hiddens and an order-``n`` autoregressive past.
 
@@ -264,7 +266,7 @@ class CRBM(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True) -> "CRBM":
+    def fit(self, sequences, progress: bool = True, *, callback=None) -> "CRBM":
         """CD-k training on all (frame, past) pairs of ``sequences`` (list of ``(T_n, D)``, ``T_n > order``)."""
         from tqdm.auto import tqdm
 
@@ -295,6 +297,8 @@ class CRBM(Baseline):
             params, velocity, err = _crbm_epoch(params, velocity, cur, past, jnp.asarray(batches),
                                                 jnp.asarray(uniforms, dtype), *hyper)
             losses.append(err)
+            if callback is not None:
+                callback(epoch + 1, float(err))
             if progress and epoch % 10 == 0:
                 bar.set_postfix(recon_mse=f"{float(err):.4f}")
         bar.close()
@@ -319,7 +323,7 @@ class CRBM(Baseline):
                                 num_iters=self.num_meanfield)
         return np.asarray(out)
 
-    def sample(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list[np.ndarray]:
+    def _sample_list(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list[np.ndarray]:
         """Generate ``num_sequences`` sequences of ``num_timesteps`` frames (seed window not included)."""
         self._require_fitted("sample")
         n, t = check_sample_args(num_sequences, num_timesteps)

@@ -31,6 +31,7 @@ import optax
 from jax import lax
 
 from ..errors import InvalidValueError, ModelFileError
+from ..registry import register_kind
 from .common import (Baseline, FitInfo, check_reconstruct_inputs, check_sample_args, check_sequences,
                      choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
 
@@ -201,6 +202,7 @@ def _erd_generate(net, seed_windows, num_timesteps):
     return jax.vmap(one)(seed_windows)
 
 
+@register_kind("erd")
 class ERD(Baseline):
     """Encoder-Recurrent-Decoder next-frame predictor.
 
@@ -290,7 +292,7 @@ class ERD(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True) -> "ERD":
+    def fit(self, sequences, progress: bool = True, *, callback=None) -> "ERD":
         """Adam on next-frame prediction over random windows of ``sequences`` (list of ``(T_n, D)``)."""
         from tqdm.auto import tqdm
 
@@ -323,6 +325,8 @@ class ERD(Baseline):
             net, opt_state, loss = _erd_train_chunk(net, opt_state, data, jnp.asarray(pick),
                                                     jnp.asarray(noise, dtype), jnp.asarray(active), optimizer)
             losses.append(np.asarray(loss)[active])
+            if callback is not None:
+                callback(len(losses), float(losses[-1][-1]))
             bar.update(int(active.sum()))
             if progress:
                 bar.set_postfix(mse=f"{float(losses[-1][-1]):.4f}")
@@ -353,7 +357,7 @@ class ERD(Baseline):
         dtype = jax.tree_util.tree_leaves(self.net)[0].dtype
         return np.asarray(_erd_predict(self.net, jnp.asarray(x, dtype)))
 
-    def sample(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list[np.ndarray]:
+    def _sample_list(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list[np.ndarray]:
         """``num_sequences`` free-running sequences of ``num_timesteps`` frames (seed window not included)."""
         self._require_fitted("sample")
         n, t = check_sample_args(num_sequences, num_timesteps)

@@ -48,6 +48,7 @@ from jax import lax
 from jax.scipy.linalg import cho_solve, solve_triangular
 
 from ..errors import InvalidValueError, ModelFileError
+from ..registry import register_kind
 from .common import (Baseline, FitInfo, blas_single_thread, check_reconstruct_inputs, check_sample_args,
                      check_sequences, float_dtype, host_rng, timer)
 
@@ -210,6 +211,7 @@ def _generate(pred: _Predictor, z0, noise):
     return jax.vmap(one)(z0, noise)
 
 
+@register_kind("gpdm")
 class GPDM(Baseline):
     """Gaussian Process Dynamical Model with MAP-learned latents and kernel hyperparameters.
 
@@ -302,7 +304,7 @@ class GPDM(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True) -> "GPDM":
+    def fit(self, sequences, progress: bool = True, *, callback=None) -> "GPDM":
         """MAP fit on ``sequences`` (list of ``(T_n, D)``), subsampled in time to ``max_frames`` frames."""
         from scipy.optimize import minimize
         from tqdm.auto import tqdm
@@ -345,14 +347,16 @@ class GPDM(Baseline):
 
         bar = tqdm(total=self.num_iters, desc="gpdm", file=sys.stderr, disable=not progress, leave=False)
 
-        def callback(intermediate_result):
+        def on_step(intermediate_result):
             losses.append(float(intermediate_result.fun))
+            if callback is not None:
+                callback(len(losses), losses[-1])
             bar.update(1)
             if progress:
                 bar.set_postfix(nlp=f"{losses[-1]:.2f}")
 
         with blas_single_thread():
-            res = minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback,
+            res = minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=on_step,
                            options={"maxiter": self.num_iters})
         bar.close()
         if not np.all(np.isfinite(res.x)) or not np.isfinite(res.fun):
@@ -415,7 +419,7 @@ class GPDM(Baseline):
     def _reconstruct_one(self, x, obs) -> np.ndarray:
         return self.predict(self.infer_latents(x, obs))
 
-    def sample(self, seed_or_key, num_sequences: int, num_timesteps: int, *, stochastic: bool = False
+    def _sample_list(self, seed_or_key, num_sequences: int, num_timesteps: int, *, stochastic: bool = False
                ) -> list[np.ndarray]:
         """Roll the latent dynamics from random training latents (mean prediction unless ``stochastic``)."""
         self._require_fitted("sample")

@@ -15,7 +15,7 @@ def register(sub) -> None:
     p.add_argument("--out", default="posehmm-demo.gif", help="animation file (.gif, .mp4 or .png; default "
                                                              "posehmm-demo.gif)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, x64=True)
 
 
 def run(args) -> int:
@@ -30,8 +30,6 @@ def run(args) -> int:
 
         check_output_path(args.out)
     import jax
-
-    jax.config.update("jax_enable_x64", True)
     import numpy as np
 
     from ..data.preprocess import Pipeline

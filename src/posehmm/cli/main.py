@@ -1,7 +1,9 @@
 """``posehmm`` command: argparse front end.
 
-Subcommands live in sibling modules, each exposing ``register(subparsers)``; they import JAX
-and the heavy parts of the library only inside their handlers, so ``--help`` stays fast.
+Each subcommand is one thin module beside this one, exposing ``register(subparsers)``; it
+imports JAX and the heavy parts of the library only inside its handler, so ``--help`` stays
+fast. Commands that compute set ``x64=True`` in their defaults and :func:`main` switches float64
+on for them (:func:`posehmm.runtime.enable_x64`, the one place).
 A user error (:class:`posehmm.errors.PosehmmError`, missing file, bad flag) prints one
 ``error: ...`` line to stderr and exits 2; ``--debug`` shows the traceback instead.
 """
@@ -19,9 +21,12 @@ from .._version import __version__
 COMMAND_MODULES = [
     "posehmm.cli.demo",
     "posehmm.cli.fit",
+    "posehmm.cli.score",
+    "posehmm.cli.sample",
     "posehmm.cli.data",
     "posehmm.cli.animate",
     "posehmm.cli.evaluate",
+    "posehmm.cli.reproduce",
 ]
 
 CMU_ACKNOWLEDGEMENT = (
@@ -55,10 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from ..runtime import tune_malloc
+    from ..runtime import enable_x64, tune_malloc
 
     tune_malloc()
     try:
+        if getattr(args, "x64", False):    # commands that compute run in float64
+            enable_x64()
         rc = args.func(args)
         return int(rc or 0)
     except KeyboardInterrupt:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
-from .io import decode, load_text, parse_float, parse_floats, split_lines
+from ._text import decode, load_text, parse_float, parse_floats, split_lines
 from .motion import Motion
 from .skeleton import AsfBone, AsfSkeleton
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
-from .io import decode, load_text, parse_float, split_lines
+from ._text import decode, load_text, parse_float, split_lines
 from .motion import Motion
 from .skeleton import BVH_CHANNEL_TO_DOF, BvhJoint, BvhSkeleton
 

@@ -21,7 +21,10 @@ import urllib.request
 from pathlib import Path
 from typing import Iterable
 
+from tqdm import tqdm
+
 from ..errors import InvalidValueError, PosehmmError
+from .cmu import CMU_ACTIONS
 
 __all__ = ["CMU_BASE_URL", "DownloadError", "cmu_files", "download_file", "download_cmu"]
 
@@ -37,7 +40,7 @@ class DownloadError(PosehmmError, OSError):
 def cmu_files(subject, trials: Iterable | None = None) -> list[str]:
     """Relative paths ``NN/NN.asf`` and ``NN/NN_MM.amc`` for a subject.
 
-    ``trials`` default to the trials of that subject in :data:`posehmm.datasets.CMU_ACTIONS`.
+    ``trials`` default to the trials of that subject in :data:`posehmm.data.cmu.CMU_ACTIONS`.
     """
     try:
         s = int(subject)
@@ -47,8 +50,6 @@ def cmu_files(subject, trials: Iterable | None = None) -> list[str]:
         raise InvalidValueError(f"CMU subject numbers are 1..999, got {s}")
     nn = f"{s:02d}"
     if trials is None:
-        from ..datasets import CMU_ACTIONS
-
         known = sorted({t for ids in CMU_ACTIONS.values() for t in ids if t.split("_")[0] == nn})
         if not known:
             raise InvalidValueError(f"no built-in trial list for CMU subject {nn}; pass the trials (--trials 1 2 ...)")
@@ -139,8 +140,6 @@ def download_file(url: str, dest, *, progress: bool = True, timeout: float = 60.
         if total is None:
             raise DownloadError(f"{url}: the server sent no Content-Length, so the size cannot be checked")
         got = have
-        from tqdm import tqdm
-
         bar = tqdm(total=total, initial=have, unit="B", unit_scale=True, desc=dest.name, file=sys.stderr,
                    disable=not progress, leave=False)
         try:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
-from .io import decode, load_text, numeric_table, split_lines
+from ._text import decode, load_text, numeric_table, split_lines
 from .motion import Motion
 
 __all__ = ["read_expmap", "parse_expmap", "expmap_channel_names", "EXPMAP_COLUMNS", "EXPMAP_FRAME_RATE"]

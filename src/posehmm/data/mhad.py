@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
-from .io import decode, load_text, numeric_table, split_lines
+from ._text import decode, load_text, numeric_table, split_lines
+from .bvh import read_bvh
 from .motion import Motion
 
 __all__ = ["read_mhad_markers", "parse_mhad_markers", "read_mhad_skeleton", "MHAD_MARKERS", "MHAD_FRAME_RATE"]
@@ -94,8 +95,6 @@ def parse_mhad_markers(text: str | bytes, source: str = "<mhad>", *, frame_rate:
 
 def read_mhad_skeleton(path, **kwargs) -> Motion:
     """Read an MHAD skeleton BVH file (``skl_sXX_aYY_rZZ.bvh``, 480 Hz); see :func:`posehmm.data.bvh.read_bvh`."""
-    from .bvh import read_bvh
-
     motion = read_bvh(path, **kwargs)
     motion.meta["dataset"] = "berkeley_mhad"
     return motion

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -61,7 +61,5 @@ class Motion:
 
     def with_channels(self, channels: np.ndarray, channel_names=None, **changes) -> "Motion":
         """A copy with new channel values (and optionally names or other fields)."""
-        from dataclasses import replace
-
         return replace(self, channels=channels,
                        channel_names=self.channel_names if channel_names is None else channel_names, **changes)

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..errors import InvalidValueError, ModelFileError, ShapeError
 from .motion import Motion
-from .skeleton import BODY_PARTS
+from .skeleton import BODY_PARTS, body_part_channels
 
 __all__ = [
     "PreprocessConfig",
@@ -63,8 +63,6 @@ def channel_body_parts(channel_names: Sequence[str]) -> dict[str, list[int]]:
     Uses :func:`posehmm.data.skeleton.body_part_channels` (CMU bone names, BVH joint names);
     channels that match no part (markers, unknown names) are in no group.
     """
-    from .skeleton import body_part_channels
-
     index = {n: i for i, n in enumerate(channel_names)}
     groups = body_part_channels(list(channel_names))
     return {p: [index[n] for n in groups.get(p, [])] for p in BODY_PARTS}

@@ -37,6 +37,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
+from .motion import Motion
 
 __all__ = [
     "Skeleton",
@@ -239,8 +240,6 @@ class Skeleton:
         Returns:
             ``(T, J, 3)`` float64 positions in file length units.
         """
-        from .motion import Motion
-
         if isinstance(channels, Motion):
             if degrees is None:
                 degrees = channels.meta.get("angle_unit", self.angle_unit) != "rad"
@@ -688,8 +687,6 @@ def body_part_channels(skeleton_or_channel_names) -> dict[str, list[str]]:
         ``{part: [channel names]}`` for every part in :data:`BODY_PARTS` (lists may be empty), in the
         input channel order, plus ``"other"`` only when some channel matches no part.
     """
-    from .motion import Motion
-
     obj = skeleton_or_channel_names
     if isinstance(obj, Motion):
         names = obj.channel_names

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import InvalidValueError
 from .motion import Motion
+from .skeleton import make_asf_skeleton
 
 __all__ = [
     "ACTIONS",
@@ -88,8 +89,6 @@ _HIP_HEIGHT = 17.9
 
 def cmu_like_skeleton(scale: float = 1.0):
     """The synthetic skeleton (:class:`~posehmm.data.skeleton.AsfSkeleton`), bone lengths times ``scale``."""
-    from .skeleton import make_asf_skeleton
-
     children: dict[str, list[str]] = {}
     for bone, parent, *_ in BONES:
         children.setdefault(parent, []).append(bone)

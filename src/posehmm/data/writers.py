@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import atomic_write_text
 from ..errors import InvalidValueError
-from .io import atomic_write_text
 from .motion import Motion
-from .skeleton import (DOF_TO_BVH_CHANNEL, AsfSkeleton, BvhJoint, BvhSkeleton, matrices_to_euler,
+from .skeleton import (DOF_TO_BVH_CHANNEL, AsfSkeleton, BvhJoint, BvhSkeleton, matrices_to_euler, rotation_matrices,
                        _axis_frame)
 
 __all__ = ["write_asf", "write_amc", "write_bvh", "asf_to_bvh", "format_asf", "format_amc", "format_bvh"]
@@ -185,8 +185,6 @@ def asf_to_bvh(motion: Motion, skeleton: AsfSkeleton | None = None, *, rotation_
         vectors[b.name] = np.array(b.direction) * b.length
 
     def local_rotation(seg: str) -> np.ndarray:
-        from .skeleton import rotation_matrices
-
         dofs = [d for d in layout.get(seg, ()) if d[0] == "r"][::-1]  # fixed axes: first dof rightmost
         if not dofs:
             return np.broadcast_to(np.eye(3), (t, 3, 3))

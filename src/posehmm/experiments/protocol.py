@@ -92,14 +92,7 @@ def evaluate_likelihood(model, sequences: Sequence[np.ndarray], *, emission_dim:
 
 def sample_arrays(model, seed: int, num_sequences: int, num_timesteps: int) -> list[np.ndarray]:
     """``num_sequences`` generated ``(T, D)`` arrays from any model, deterministic under ``seed``."""
-    if hasattr(model, "hyper") or hasattr(model, "params"):
-        import jax
-
-        out = model.sample(jax.random.PRNGKey(seed), num_sequences, num_timesteps)
-    else:
-        out = model.sample(seed, num_sequences, num_timesteps)
-    x = getattr(out, "x", out)
-    return [np.asarray(s, dtype=np.float64) for s in x]
+    return [np.asarray(s, dtype=np.float64) for s in model.sample(seed, num_sequences, num_timesteps).x]
 
 
 def evaluate_synthesis(model, num_sequences: int, num_timesteps: int, reference: Sequence[np.ndarray] | None,

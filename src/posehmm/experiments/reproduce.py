@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import registry
 from ..errors import InvalidValueError
+from ..runtime import require_x64
 from .protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe
 
 __all__ = ["SPLITS", "PAPER", "ReproduceConfig", "reproduce", "fit_method"]
@@ -70,10 +72,10 @@ PAPER = {
              "boxing": {"crbm": 0.4735, "erd": 0.1301, "tsbn": 0.1804, "hhmm-m": 0.2562, "hhmm-a": 0.1087, "training": 0.0657}},
 }
 
-METHOD_LABELS = {"hmm": "HMM", "hhmm-m": "HHMM-M", "hhmm-a": "HHMM-A", "crbm": "CRBM", "erd": "ERD",
-                 "gpdm": "GPDM", "tsbn": "TSBN", "training": "Training"}
+# Table labels: the registry's, plus the rows only the paper has.
+METHOD_LABELS = {**{k: registry.info(k).label for k in registry.kinds()}, "tsbn": "TSBN", "training": "Training"}
 HIDE_PARTS = ("left_leg", "right_arm")
-BASELINES = ("crbm", "erd", "gpdm")
+BASELINES = tuple(k for k in registry.kinds() if not registry.info(k).uses_states)
 # Column order of the tables: ours first, then every method the paper reports for that metric.
 PAPER_ORDER = ("hmm", "gpdm", "erd", "tsbn", "crbm", "hhmm-m", "hhmm-a", "training")
 
@@ -99,10 +101,8 @@ class ReproduceConfig:
 
     def validate(self) -> None:
         """Reject bad settings before any data is read or any model is fitted."""
-        known = ("hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm")
         for m in self.methods:
-            if m not in known:
-                raise InvalidValueError(f"unknown method {m!r}; choose from {', '.join(known)}")
+            registry.canonical(m)                   # unknown name -> InvalidValueError listing the kinds
         if not self.methods:
             raise InvalidValueError("no methods to run")
         for q in (*self.states, self.table_states):
@@ -112,16 +112,14 @@ class ReproduceConfig:
             raise InvalidValueError("at least one seed is needed")
         if self.baseline_seeds < 1:
             raise InvalidValueError(f"baseline_seeds must be >= 1, got {self.baseline_seeds}")
-        from ..baselines import METHODS
-
         for m, opts in self.baseline_options.items():
-            if m not in METHODS:
-                raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(METHODS)}")
+            if m not in BASELINES:
+                raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(BASELINES)}")
             if not isinstance(opts, dict):
                 raise InvalidValueError(f"baseline_options[{m!r}] must be a dict of constructor arguments")
             import inspect
 
-            allowed = set(inspect.signature(METHODS[m]).parameters) - {"seed"}
+            allowed = set(inspect.signature(registry.model_class(m)).parameters) - {"seed"}
             unknown = sorted(set(opts) - allowed)
             if unknown:
                 raise InvalidValueError(f"baseline_options[{m!r}]: unknown argument(s) {', '.join(unknown)}; "
@@ -208,33 +206,21 @@ _FLOAT32_BASELINES = ("crbm", "erd")
 
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
                adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None):
-    """Train one method on model-space windows; returns the fitted model.
+    """Train one model kind (:mod:`posehmm.registry`) on model-space windows; returns the fitted model.
 
     ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
-    baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD).
+    baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD); ``init_model`` is the fitted
+    HHMM-M an HHMM-A run starts from (else it fits its own).
     """
-    if method == "hmm":
-        from ..models.gaussian_hmm import GaussianHMM
-
-        return GaussianHMM(num_states=num_states, seed=seed).fit(train)
-    if method == "hhmm-m":
-        from ..models.hhmm import HHMM
-
-        return HHMM(num_states=num_states, seed=seed).fit(train)
-    if method == "hhmm-a":
-        from ..learn.adversarial import fit_adversarial
-        from ..models.hhmm import HHMM
-
-        base = init_model if init_model is not None else HHMM(num_states=num_states, seed=seed).fit(train)
-        hyper, info = fit_adversarial(list(train), base.hyper, seed=seed, epochs=adversarial_epochs)
-        return HHMM.from_hyper(hyper, kind="hhmm-a", num_states=num_states, seed=seed)
-    from ..baselines import METHODS
-
-    if method not in METHODS:
-        raise InvalidValueError(f"unknown method {method!r}; choose from hmm, hhmm-m, hhmm-a, {', '.join(METHODS)}")
-    kwargs = {**(baseline_options or {}), "seed": seed}
-    dtype = np.float32 if method in _FLOAT32_BASELINES else np.float64
-    return METHODS[method](**kwargs).fit([np.asarray(w, dtype) for w in train], progress=False)
+    kind = registry.canonical(method)
+    if kind == "hhmm-a":
+        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs)
+        return model.fit(list(train), init=init_model)
+    if registry.info(kind).uses_states:
+        return registry.create(kind, num_states=num_states, seed=seed).fit(train)
+    model = registry.create(kind, num_states=num_states, seed=seed, **(baseline_options or {}))
+    dtype = np.float32 if kind in _FLOAT32_BASELINES else np.float64
+    return model.fit([np.asarray(w, dtype) for w in train], progress=False)
 
 
 def _recon(model, test, groups, subsets: dict[str, list[int]] | None = None) -> dict:
@@ -367,10 +353,9 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
     ``fig1_<action>.png`` (reconstruction and log-likelihood versus Q) and, with ``animate``,
     ``generated_<action>.gif``. Returns the results dict.
     """
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
     from ..datasets import resolve_root
+
+    require_x64("reproduce")
 
     cfg = config or ReproduceConfig()
     cfg.validate()
@@ -430,7 +415,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                            "reconstruction": rec}
                     for name, r in subs.items():
                         run[f"reconstruction_{name}"] = r
-                    if hasattr(model, "score"):
+                    if model.has_likelihood:
                         run["likelihood"] = {k: v for k, v in evaluate_likelihood(model, test).items()
                                              if k != "per_sequence"}
                     if q == table_q:

@@ -7,7 +7,7 @@ from .inference import Posterior as Posterior
 from .inference import forward_filter as forward_filter
 from .inference import log_likelihood as log_likelihood
 from .inference import posteriors as posteriors
-from .params import HMMParams as HMMParams
+from ..params import HMMParams as HMMParams
 from .params import random_params as random_params
 from .sample import sample as sample
 from .viterbi import viterbi as viterbi

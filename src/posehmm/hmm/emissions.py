@@ -7,14 +7,14 @@ import math
 import jax
 import jax.numpy as jnp
 
-from . import _batched
-from ._batched import vmap_in_blocks, vmap_specialised
-from .params import HMMParams
+from . import kernels
+from .kernels import vmap_in_blocks, vmap_specialised
+from ..params import HMMParams
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-def _centre(means):
+def centre_point(means):
     """The point data and means are centred on before squaring: the mean of the means in float32,
     ``None`` (no centring) in float64.
 
@@ -29,11 +29,11 @@ def _centre(means):
 
 
 def _features(means, x, observed=None):
-    """``(centre, xo, xo2)``: the centre (see :func:`_centre`), the centred data (``(T, D)``, zeroed
+    """``(centre, xo, xo2)``: the centre (see :func:`centre_point`), the centred data (``(T, D)``, zeroed
     where unobserved) and its square."""
     dtype = jnp.result_type(means)
     x = jnp.asarray(x, dtype)
-    centre = _centre(means)
+    centre = centre_point(means)
     xc = x if centre is None else x - centre
     if observed is None:
         return centre, xc, xc * xc
@@ -55,7 +55,7 @@ def _emission_plain(means, log_sigma, x, observed):
 
 
 def _moments_plain(means, x, gamma, observed):
-    """Posterior-weighted moments of one sequence about ``_centre(means)``: ``(sum_t gamma_t o_t xc_t,
+    """Posterior-weighted moments of one sequence about ``centre_point(means)``: ``(sum_t gamma_t o_t xc_t,
     sum_t gamma_t o_t xc_t^2)``, both ``(Q, D)``, with ``gamma (T, Q)`` and ``xc = x - centre``."""
     _, xo, xo2 = _features(means, x, observed)
     return gamma.T @ xo, gamma.T @ xo2
@@ -63,7 +63,7 @@ def _moments_plain(means, x, gamma, observed):
 
 def batch_moments(means, x, gamma):
     """``(sum gamma^T xc, sum gamma^T xc^2)``, each ``(Q, D)``, summed over a batch ``x (N, T, D)``,
-    ``gamma (N, T, Q)`` (zero at padded frames), about ``_centre(means)``.
+    ``gamma (N, T, Q)`` (zero at padded frames), about ``centre_point(means)``.
 
     Uncentred (float64): two flat ``(Q, N*T) @ (N*T, D)`` products. Centred (float32): N
     per-sequence products and their sum, whose centring fuses per sequence (measured inside the
@@ -78,12 +78,12 @@ def batch_moments(means, x, gamma):
     def flat(xb, gb):
         return _moments_plain(means, xb.reshape(-1, d), gb.reshape(-1, q), None)
 
-    if not _batched.in_blocks(x.size * x.dtype.itemsize):
-        if _centre(means) is not None:
+    if not kernels.in_blocks(x.size * x.dtype.itemsize):
+        if centre_point(means) is not None:
             per_seq = jax.vmap(moments_kernel, in_axes=(None, 0, 0, None))(means, x, gamma, None)
             return tuple(jnp.sum(v, axis=0) for v in per_seq)
         return flat(x, gamma)
-    bs = _batched.block_items(x.size // n * x.dtype.itemsize)
+    bs = kernels.block_items(x.size // n * x.dtype.itemsize)
 
     def block(i, acc):
         start = jnp.minimum(i * bs, n - bs)
@@ -101,18 +101,18 @@ def _blocked(fn):
 
 
 # Under vmap both run a block of sequences at a time once the batch is large (no (N, T, D)
-# temporary; see hmm._batched._BLOCK_BYTES). The E-step and the Fisher gradient compute the centred
+# temporary; see hmm.kernels._BLOCK_BYTES). The E-step and the Fisher gradient compute the centred
 # data twice, in the emission and in the moments: cheap, elementwise, and each within its block.
-_emission_kernel = vmap_specialised(_emission_plain, _blocked(_emission_plain))
+_emission_vmappable = vmap_specialised(_emission_plain, _blocked(_emission_plain))
 moments_kernel = vmap_specialised(_moments_plain, _blocked(_moments_plain))
 
 
-def _emission_ll(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
+def emission_kernel(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
     dtype = jnp.result_type(params.means)
-    return _emission_kernel(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
+    return _emission_vmappable(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
 
 
-_emission_ll_jit = jax.jit(_emission_ll)
+_emission_ll_jit = jax.jit(emission_kernel)
 
 
 def emission_log_likelihoods(params: HMMParams, x, observed=None) -> jax.Array:

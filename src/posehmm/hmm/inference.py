@@ -17,9 +17,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._batched import batch_smoother_summed, forward_kernel, lik_ratios, smoother_kernel
-from .emissions import _emission_ll
-from .params import HMMParams
+from .kernels import batch_smoother_summed, forward_kernel, lik_ratios, smoother_kernel
+from .emissions import emission_kernel
+from ..params import HMMParams
 
 
 class Filtered(NamedTuple):
@@ -61,14 +61,14 @@ class Posterior(NamedTuple):
 
 def _emissions(params: HMMParams, x, mask, observed):
     """``(ll (T, Q), m (T,))``: emission log-likelihoods and the mask (all True if ``None``)."""
-    ll = _emission_ll(params, x, observed)
+    ll = emission_kernel(params, x, observed)
     m = jnp.ones((ll.shape[0],), bool) if mask is None else jnp.asarray(mask, bool)
     return ll, m
 
 
 def _prepare(params: HMMParams, x, mask, observed):
     """``(lik (T, Q), shift (T,), m (T,))``: likelihoods over their per-frame maximum ``exp(shift)``
-    (see :func:`posehmm.hmm._batched.lik_ratios`)."""
+    (see :func:`posehmm.hmm.kernels.lik_ratios`)."""
     ll, m = _emissions(params, x, mask, observed)
     lik, shift = lik_ratios(ll)
     return lik, shift, m
@@ -80,40 +80,40 @@ def _forward(params: HMMParams, ll, m, initial_predicted):
     return forward_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(phi0, ll.dtype), ll, m)
 
 
-def _forward_filter(params, x, mask, observed, initial_predicted):
+def forward_filter_kernel(params, x, mask, observed, initial_predicted):
     ll, m = _emissions(params, x, mask, observed)
     phis, alphas, log_c, phi_last = _forward(params, ll, m, initial_predicted)
     return Filtered(jnp.sum(log_c), phis, alphas, log_c, phi_last)
 
 
-def _log_likelihood(params, x, mask, observed):
-    return _forward_filter(params, x, mask, observed, None).log_likelihood
+def log_likelihood_kernel(params, x, mask, observed):
+    return forward_filter_kernel(params, x, mask, observed, None).log_likelihood
 
 
 def _smooth(params: HMMParams, ll, m):
-    """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm._batched._smoother_plain`):
+    """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm.kernels._smoother_plain`):
     ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
     return smoother_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(params.initial_probs, ll.dtype),
                            ll, m)
 
 
-def _batch_smooth_summed(params: HMMParams, x, mask):
+def batch_smooth_summed_kernel(params: HMMParams, x, mask):
     """Emissions and smoother of a padded batch ``x (N, T, D)``, ``mask (N, T)`` under one model:
     ``(log_c (N, T), gamma (N, T, Q), r1 (N, Q), counts (Q, Q))``, counts summed over the batch
-    (see :func:`posehmm.hmm._batched.batch_smoother_summed`)."""
+    (see :func:`posehmm.hmm.kernels.batch_smoother_summed`)."""
     ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
     return batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, m)
 
 
-def _posteriors(params, x, mask, observed):
+def posteriors_kernel(params, x, mask, observed):
     ll, m = _emissions(params, x, mask, observed)
     alphas, log_c, gamma, _, counts = _smooth(params, ll, m)
     return Posterior(jnp.sum(log_c), gamma, jnp.asarray(params.transition_matrix, ll.dtype) * counts, alphas, log_c)
 
 
-_forward_filter_jit = jax.jit(_forward_filter)
-_log_likelihood_jit = jax.jit(_log_likelihood)
-_posteriors_jit = jax.jit(_posteriors)
+_forward_filter_jit = jax.jit(forward_filter_kernel)
+_log_likelihood_jit = jax.jit(log_likelihood_kernel)
+_posteriors_jit = jax.jit(posteriors_kernel)
 
 
 def forward_filter(params: HMMParams, x, mask=None, observed=None, initial_predicted=None) -> Filtered:

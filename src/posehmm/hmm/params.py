@@ -1,47 +1,13 @@
-"""Parameter pytree of a diagonal-Gaussian HMM."""
+"""Random, well-conditioned HMMs for demos, tests and benchmarks (:class:`~posehmm.params.HMMParams` lives in :mod:`posehmm.params`)."""
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from ..params import HMMParams
 
-class HMMParams(NamedTuple):
-    """Parameters of a Gaussian HMM with diagonal covariances (an immutable pytree).
-
-    Attributes:
-        initial_probs: ``(Q,)`` initial state distribution :math:`\\pi`.
-        transition_matrix: ``(Q, Q)`` row-stochastic :math:`A_{ij} = P(z_{t+1}=j \\mid z_t=i)`.
-        means: ``(Q, D)`` state means :math:`\\mu`.
-        log_sigma: ``(Q, D)`` log standard deviations :math:`\\kappa = \\log\\sigma`.
-
-    The engine computes in the dtype of ``means`` (``initial_probs`` and ``transition_matrix`` are
-    cast to it), so a model may keep its probabilities in a wider dtype than its emissions.
-    """
-
-    initial_probs: jax.Array
-    transition_matrix: jax.Array
-    means: jax.Array
-    log_sigma: jax.Array
-
-    @property
-    def num_states(self) -> int:
-        return self.means.shape[-2]
-
-    @property
-    def emission_dim(self) -> int:
-        return self.means.shape[-1]
-
-    @property
-    def variances(self) -> jax.Array:
-        """``(Q, D)`` diagonal variances :math:`\\sigma^2`."""
-        return jnp.exp(2.0 * self.log_sigma)
-
-    def astype(self, dtype) -> "HMMParams":
-        """All leaves cast to ``dtype``."""
-        return HMMParams(*(jnp.asarray(leaf, dtype=dtype) for leaf in self))
+__all__ = ["HMMParams", "random_params"]
 
 
 def random_params(key, num_states: int, emission_dim: int, *, dtype=None,

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .params import HMMParams
+from ..params import HMMParams
 
 
 def inverse_cdf_table(probs):
@@ -29,7 +29,7 @@ def inverse_cdf_draw(table, u):
 
 
 @partial(jax.jit, static_argnames="num_timesteps")
-def _sample(key, params: HMMParams, num_timesteps: int):
+def sample_kernel(key, params: HMMParams, num_timesteps: int):
     # States by inverse CDF on one uniform draw made before the scan: a random-number call inside
     # the loop body costs compile time (0.96 -> 0.75 s per shape, measured) and ~3x the run time.
     ku, kx = jax.random.split(key)
@@ -70,4 +70,4 @@ def sample(key: jax.Array, params: HMMParams, num_timesteps: int) -> tuple[jax.A
         raise InvalidValueError(f"num_timesteps must be >= 1, got {num_timesteps}")
     if is_concrete(params):
         check_params(params)
-    return _sample(key, params, num_timesteps)
+    return sample_kernel(key, params, num_timesteps)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._batched import viterbi_kernel
-from .emissions import _emission_ll
-from .params import HMMParams
+from .kernels import viterbi_kernel
+from .emissions import emission_kernel
+from ..params import HMMParams
 
 
 def _viterbi(params: HMMParams, x, mask):
-    ll = _emission_ll(params, x, None)
+    ll = emission_kernel(params, x, None)
     t, _ = ll.shape
     m = jnp.ones((t,), bool) if mask is None else jnp.asarray(mask, bool)
     with jax.numpy_dtype_promotion("standard"):

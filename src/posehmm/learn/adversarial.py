@@ -1,6 +1,6 @@
 """Adversarial learning of the hierarchical HMM, HHMM-A (method.md §3.2).
 
-The generator is the HHMM (:mod:`posehmm.models.generator`), moved in unconstrained coordinates;
+The generator is the HHMM (:mod:`posehmm.learn.generator`), moved in unconstrained coordinates;
 the discriminator is either the HMM pair of :mod:`posehmm.learn.discriminator` (``"hmm"``, default)
 or the temporal CNN of :mod:`posehmm.learn.cnn_discriminator` (``"cnn"``). Each minibatch step
 draws as many fresh generated sequences as real ones (each generated sequence takes the length of
@@ -14,7 +14,7 @@ Generator gradient estimators (``estimator=``), all unbiased for :math:`\\nabla_
   baseline :math:`b_n`,
   :math:`(L_n - b_n)\\,[\\nabla_{\\hat\\alpha}\\log P(\\theta_n\\mid\\hat\\alpha) + \\nabla_{\\hat\\theta}\\log P(X_n\\mid\\theta_n,\\hat\\theta)]`
   (closed-form Dirichlet/Gaussian scores; the HMM gradient for :math:`\\pi, \\kappa` from
-  :func:`posehmm.gradients.loglik_grad`).
+  :func:`posehmm.hmm.gradients.loglik_grad`).
 * ``"reparam"``: as ``"score"`` but :math:`\\mu = \\mu_0 + s_0\\odot\\varepsilon`, so
   :math:`\\mu_0` gets :math:`(L-b)\\nabla_\\mu\\log P(X\\mid\\theta)` and :math:`\\tau = \\log s_0` gets
   :math:`(L-b)\\nabla_\\mu\\log P(X\\mid\\theta)\\odot s_0\\odot\\varepsilon` (method.md §3.2,
@@ -48,10 +48,13 @@ import numpy as np
 import optax
 
 from .._files import atomic_savez
+from .._validate import check_batch_mask, check_sequences
 from ..errors import InvalidValueError, ModelFileError, ShapeError
-from ..models.generator import (GeneratedBatch, GeneratorParams, prior_score, sample_batch, sequence_hmm,
+from ..hmm.batch import pad_batch
+from ..hmm.gradients import softmax_logit_grad
+from .generator import (GeneratedBatch, GeneratorParams, prior_score, sample_batch, sequence_hmm,
                                 to_hyper, to_unconstrained)
-from ..models.hyper import HHMMHyper
+from ..params import HHMMHyper
 from . import cnn_discriminator as _cnn
 from . import discriminator as _hmmd
 
@@ -68,7 +71,7 @@ __all__ = [
     "generator_losses",
     "gradient_variance",
     "init_discriminator",
-    "train_adversarial",
+    "HISTORY_FIELDS",
 ]
 
 DISCRIMINATORS = ("hmm", "cnn")
@@ -157,7 +160,7 @@ class AdvState(NamedTuple):
     """Everything a training step updates (a pytree).
 
     Attributes:
-        generator: :class:`~posehmm.models.generator.GeneratorParams`.
+        generator: :class:`~posehmm.learn.generator.GeneratorParams`.
         discriminator: :class:`~posehmm.learn.discriminator.HMMPairParams` or
             :class:`~posehmm.learn.cnn_discriminator.TemporalCNN`.
         generator_opt: optax state of the generator optimiser.
@@ -206,7 +209,7 @@ class AdversarialInfo(NamedTuple):
                 for e in range(self.num_epochs)]
 
 
-_HISTORY = ("d_loss", "g_loss", "d_accuracy_real", "d_accuracy_fake", "d_skipped", "g_skipped")
+HISTORY_FIELDS = ("d_loss", "g_loss", "d_accuracy_real", "d_accuracy_fake", "d_skipped", "g_skipped")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,8 +264,7 @@ def _sample_terms(gen: GeneratorParams, log_a, means, x, mask):
     :math:`\\pi` (softmax logits), :math:`\\kappa` and :math:`\\mu`."""
     params = sequence_hmm(gen, log_a, means)
     g = _loglik_grad(params, x, mask)
-    pi = params.initial_probs
-    g_logits = pi * (g.initial_probs - jnp.sum(pi * g.initial_probs))
+    g_logits = softmax_logit_grad(params.initial_probs, g.initial_probs)
     return prior_score(gen, log_a, means), g_logits, g.log_sigma, g.means
 
 
@@ -285,7 +287,7 @@ def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses
 
     Args:
         gen: the generator that drew ``batch``.
-        batch: :class:`~posehmm.models.generator.GeneratedBatch` of ``N`` sequences ``(N, T, D)``.
+        batch: :class:`~posehmm.learn.generator.GeneratedBatch` of ``N`` sequences ``(N, T, D)``.
         mask: ``(N, T)`` valid frames of each generated sequence (the loss sees only those).
         losses: ``(N,)`` :math:`L(X_n)`.
         dloss_dx: ``(N, T, D)`` :math:`\\partial L/\\partial X_n`; required for ``"pathwise"``.
@@ -294,7 +296,7 @@ def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses
             filler sequences of a partial batch.
 
     Returns:
-        ``(grad, valid)``: a :class:`~posehmm.models.generator.GeneratorParams` gradient (mean over
+        ``(grad, valid)``: a :class:`~posehmm.learn.generator.GeneratorParams` gradient (mean over
         the valid samples) and the ``(N,)`` bool mask of samples used; a sample with a non-finite
         loss or gradient is left out of both the mean and the others' baselines.
     """
@@ -494,17 +496,10 @@ def gradient_variance(key: jax.Array, gen: GeneratorParams, disc, mask, *, discr
 
 
 def _as_batch(sequences, mask, dtype):
-    from ..hmm.batch import pad_batch
-
     if isinstance(sequences, (list, tuple)):
         if mask is not None:
             raise InvalidValueError("fit_adversarial: pass mask only with a padded (N, T, D) array")
-        if len(sequences) == 0:
-            raise InvalidValueError("fit_adversarial needs at least one sequence, got an empty list")
-        for n, s in enumerate(sequences):
-            if not np.all(np.isfinite(np.asarray(s))):
-                raise InvalidValueError(f"sequences[{n}] has non-finite values (NaN or inf)")
-        x, m = pad_batch(sequences, dtype=dtype)
+        x, m = pad_batch(check_sequences(sequences), dtype=dtype)
     else:
         x = np.asarray(sequences)
         if x.ndim != 3:
@@ -513,11 +508,7 @@ def _as_batch(sequences, mask, dtype):
         m = np.ones(x.shape[:2], bool) if mask is None else np.asarray(mask)
         if m.shape != x.shape[:2]:
             raise ShapeError(f"mask must have shape {x.shape[:2]} (N, T), got {m.shape}")
-        m = m.astype(bool)
-        if not np.all(m[:, 0]):
-            raise InvalidValueError(f"mask masks out the first frame of sequence {int(np.argmin(m[:, 0]))}")
-        if np.any(m[:, 1:] & ~m[:, :-1]):
-            raise InvalidValueError("mask must be right-padded: valid frames first, then padding")
+        m = check_batch_mask("mask", m)
         bad = ~np.all(np.isfinite(x) | ~m[..., None], axis=(1, 2))
         if bad.any():
             raise InvalidValueError(f"sequences[{int(np.argmax(bad))}] has non-finite values on valid frames")
@@ -608,7 +599,7 @@ def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvSta
         restored.append(jnp.asarray(a))
     if f"leaf_{len(leaves):04d}" in files:
         raise ModelFileError(f"{path}: checkpoint holds more arrays than this configuration expects")
-    history = {k: list(files[f"history_{k}"]) for k in _HISTORY}
+    history = {k: list(files[f"history_{k}"]) for k in HISTORY_FIELDS}
     return jax.tree_util.tree_unflatten(treedef, restored), history, int(saved["epoch"])
 
 
@@ -658,7 +649,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
 
     Args:
         sequences: list of ``(T_n, D)`` arrays, or a padded ``(N, T, D)`` array with ``mask``.
-        init_hyper: starting :class:`~posehmm.models.hyper.HHMMHyper` (e.g. the HHMM-M solution);
+        init_hyper: starting :class:`~posehmm.params.HHMMHyper` (e.g. the HHMM-M solution);
             ``None`` runs HHMM-M (:mod:`posehmm.learn.empirical_bayes`) with ``num_states`` (not
             needed when resuming from a checkpoint, which holds every value).
         seed: seeds every random draw (sampling, minibatch order, initialisation).
@@ -677,7 +668,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
         **config: any other :class:`AdversarialConfig` field (``estimator``, ``learning_rate``, ...).
 
     Returns:
-        ``(hyper, info)``: the learned :class:`~posehmm.models.hyper.HHMMHyper` and
+        ``(hyper, info)``: the learned :class:`~posehmm.params.HHMMHyper` and
         :class:`AdversarialInfo`.
 
     Raises:
@@ -723,7 +714,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     meta = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": cfg.resume_key(),
             "seed": int(seed), "data": _fingerprint(x, m), "dtype": str(np.dtype(dtype)),
             "num_states": int(gen.prior_means.shape[0]), "emission_dim": int(d)}
-    history: dict = {k: [] for k in _HISTORY}
+    history: dict = {k: [] for k in HISTORY_FIELDS}
     start = 0
     if resume and ckpt.exists():
         state, history, start = _load_checkpoint(ckpt, _template_state(cfg, gen, d, steps), meta)
@@ -759,7 +750,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
                    "d_accuracy_fake": float(np.mean([a.d_accuracy_fake for a in acc])),
                    "d_skipped": int(np.sum([a.d_skipped for a in acc])),
                    "g_skipped": int(np.sum([a.g_skipped for a in acc]))}
-            for k in _HISTORY:
+            for k in HISTORY_FIELDS:
                 history[k].append(row[k])
             if ckpt is not None:
                 _save_checkpoint(ckpt, state, history, {**meta, "epoch": epoch + 1})
@@ -781,41 +772,3 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
         d_skipped=np.asarray(history["d_skipped"], np.int64), g_skipped=np.asarray(history["g_skipped"], np.int64),
         num_epochs=num_epochs, resumed_from=start, seconds=seconds, discriminator=state.discriminator, config=cfg)
     return to_hyper(state.generator), info
-
-
-def train_adversarial(sequences, *, num_states: int, seed: int, callback=None, discriminator: str = "hmm",
-                      epochs: int = 120, resume: bool = False, checkpoint_dir=None, progress: bool = False,
-                      **config):
-    """HHMM-M, then HHMM-A from it: the ``posehmm fit --method adversarial`` trainer.
-
-    Args:
-        sequences: preprocessed ``(T_n, D)`` arrays.
-        num_states, seed: ``Q`` and the seed of both stages.
-        callback: ``callback(step, value)`` after every HHMM-M iteration and every adversarial epoch
-            (``value`` = the discriminator loss :math:`-V`).
-        discriminator, epochs, resume, checkpoint_dir, progress, **config: as in :func:`fit_adversarial`.
-            When resuming from an existing checkpoint the HHMM-M stage is skipped.
-
-    Returns:
-        A fitted :class:`~posehmm.models.hhmm.HHMM` of kind ``"hhmm-a"``; ``info.details`` is the
-        :class:`AdversarialInfo`, and the per-epoch history is stored in ``extra`` (saved with the model).
-    """
-    from ..models.hhmm import HHMM, FitInfo
-
-    t0 = time.perf_counter()
-    init = None
-    ckpt = Path(checkpoint_dir) / CHECKPOINT_NAME if checkpoint_dir is not None else None
-    if not (resume and ckpt is not None and ckpt.exists()):
-        init = HHMM(num_states=num_states, seed=seed).fit(sequences, callback=callback).hyper
-
-    def on_epoch(epoch, row):
-        if callback is not None:
-            callback(epoch, row["d_loss"])
-
-    hyper, info = fit_adversarial(sequences, init, seed=seed, num_states=num_states, discriminator=discriminator,
-                                  epochs=epochs, checkpoint_dir=checkpoint_dir, resume=resume, callback=on_epoch,
-                                  progress=progress, **config)
-    fit_info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
-                       time.perf_counter() - t0, info)
-    extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in _HISTORY}
-    return HHMM.from_hyper(hyper, kind="hhmm-a", info=fit_info, extra=extra, seed=seed)

@@ -11,7 +11,7 @@ descent on the binary cross-entropy :math:`-V`. Each HMM is held in softmax-logi
 (:class:`HMMLogits`), so :math:`\\pi` and the rows of :math:`A` stay on the simplex whatever the step.
 
 Per sequence, :math:`\\partial V/\\partial\\phi^\\pm` is exact: the chain rule through the sigmoid
-times the engine's log-likelihood gradient (:func:`posehmm.gradients.loglik_grad`, Fisher form,
+times the engine's log-likelihood gradient (:func:`posehmm.hmm.gradients.loglik_grad`, Fisher form,
 mapped to logits). Per-sample gradients that are not finite are dropped from the average and
 counted (:func:`average_finite`).
 """
@@ -25,7 +25,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..hmm.params import HMMParams
+from ..hmm.gradients import logit_grads, loglik_grad
+from ..hmm.inference import log_likelihood_kernel
+from ..params import HMMParams
 
 __all__ = [
     "HMMLogits",
@@ -99,22 +101,13 @@ def logits_to_hmm(u: HMMLogits) -> HMMParams:
 
 
 def _loglik_grad(params: HMMParams, x, mask) -> HMMParams:
-    try:  # the engine's Fisher-identity gradient (posehmm.gradients)
-        from ..gradients import loglik_grad
-    except ImportError:  # pragma: no cover - fallback while posehmm.gradients is absent
-        from ..hmm.inference import _log_likelihood
-
-        return jax.grad(_log_likelihood)(params, x, mask, None)
+    """The engine's Fisher-identity gradient (:func:`posehmm.hmm.gradients.loglik_grad`)."""
     return loglik_grad(params, x, mask, method="fisher")
 
 
 def _logit_grad_coords(params: HMMParams, g: HMMParams) -> HMMLogits:
-    """Unconstrained partials -> softmax-logit coordinates: :math:`p \\odot (g - \\langle p, g\\rangle)`."""
-    def chain(p, gp):
-        return p * (gp - jnp.sum(p * gp, axis=-1, keepdims=True))
-
-    return HMMLogits(chain(params.initial_probs, g.initial_probs),
-                     chain(params.transition_matrix, g.transition_matrix), g.means, g.log_sigma)
+    """Unconstrained partials -> softmax-logit coordinates (:func:`~posehmm.hmm.gradients.logit_grads`)."""
+    return HMMLogits(*logit_grads(params, g))
 
 
 def _num_frames(x, mask):
@@ -130,16 +123,12 @@ def _stacked(pair: HMMPairParams) -> HMMLogits:
 
 
 def _log_lik(u: HMMLogits, x, mask):
-    from ..hmm.inference import _log_likelihood
-
-    return _log_likelihood(logits_to_hmm(u), x, mask, None)
+    return log_likelihood_kernel(logits_to_hmm(u), x, mask, None)
 
 
 def _log_lik_and_grad(u: HMMLogits, x, mask):
-    from ..hmm.inference import _log_likelihood
-
     p = logits_to_hmm(u)
-    return _log_likelihood(p, x, mask, None), _logit_grad_coords(p, _loglik_grad(p, x, mask))
+    return log_likelihood_kernel(p, x, mask, None), _logit_grad_coords(p, _loglik_grad(p, x, mask))
 
 
 def hmm_pair_logit(pair: HMMPairParams, x, mask=None) -> jax.Array:

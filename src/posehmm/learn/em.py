@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm.emissions import _centre, batch_moments, moments_kernel
-from ..hmm.inference import _batch_smooth_summed, _posteriors
-from ..hmm.params import HMMParams
+from ..hmm.emissions import centre_point, batch_moments, moments_kernel
+from ..hmm.inference import batch_smooth_summed_kernel, posteriors_kernel
+from ..params import HMMParams
 
 
 class SufficientStats(NamedTuple):
@@ -46,7 +46,7 @@ def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> Suffi
     """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``."""
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
-    post = _posteriors(params, x, mask, observed)
+    post = posteriors_kernel(params, x, mask, observed)
     gamma = post.smoothed_probs
     if observed is None:
         occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], params.means.shape)
@@ -54,7 +54,7 @@ def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> Suffi
         occ = gamma.T @ jnp.asarray(observed, dtype)
     # Moments about the emission's own centre, then shifted exactly to the requested one.
     s1, s2 = moments_kernel(params.means, x, gamma, observed)
-    sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
+    sx, sxx = _shift_moments(centre_point(params.means), centre, occ, s1, s2)
     return SufficientStats(post.log_likelihood, gamma[0], post.transition_counts, occ, sx, sxx)
 
 
@@ -98,11 +98,11 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     params = params.astype(jnp.result_type(params.means))     # one dtype, that of the means
     x = jnp.asarray(x, params.means.dtype)
-    log_c, gamma, _, counts = _batch_smooth_summed(params, x, mask)   # counts summed over the batch
+    log_c, gamma, _, counts = batch_smooth_summed_kernel(params, x, mask)   # counts summed over the batch
     q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
     s1, s2 = batch_moments(params.means, x, gamma)
-    sx, sxx = _shift_moments(_centre(params.means), centre, occ, s1, s2)
+    sx, sxx = _shift_moments(centre_point(params.means), centre, occ, s1, s2)
     total = SufficientStats(jnp.sum(log_c), jnp.sum(gamma[:, 0], axis=0),
                             params.transition_matrix * counts, occ, sx, sxx)
     return m_step(total, centre, min_variance, params), total.log_likelihood

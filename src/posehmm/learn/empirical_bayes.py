@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -26,14 +27,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import check_observations
 from ..errors import ConvergenceWarning, InvalidValueError, ShapeError
-from ..models.hyper import HHMMHyper, SequenceParams, prior_mean
+from ..hmm.batch import check_sequences, default_dtype, prepare_batch
+from ..params import HHMMHyper, SequenceParams, prior_mean
 from ..priors import dirichlet, gaussian
-from .init import kmeans
+from .init import kmeans_params
 from .map_em import TRANSITION_UPDATES, MapEMResult, map_em
 
-__all__ = ["EBConfig", "EBInfo", "fit_empirical_bayes", "initial_hyper", "kmeans_params", "prepare_batch", "hyper_update"]
+__all__ = ["EBConfig", "EBInfo", "fit_empirical_bayes", "initial_hyper", "hyper_update"]
 
 ETA_EPS = 1e-2
 """The :math:`\\epsilon_\\eta` added to the initial concentrations :math:`c A_{init}`."""
@@ -87,6 +88,11 @@ class EBConfig:
     seed: int = 0
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):            # plain Python types (JSON, one jit cache entry)
+            if type(f.default) in (bool, int, float):
+                object.__setattr__(self, f.name, type(f.default)(getattr(self, f.name)))
+        if self.concentration is not None:
+            object.__setattr__(self, "concentration", float(self.concentration))
         if int(self.num_states) < 1:
             raise InvalidValueError(f"num_states must be >= 1, got {self.num_states}")
         if self.transition_update not in TRANSITION_UPDATES:
@@ -132,124 +138,8 @@ class EBInfo(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------------------
-# Input handling
-# ---------------------------------------------------------------------------------------------
-
-def _bucket(t: int) -> int:
-    """Padded length: the next multiple of 16, so similar datasets share compiled code."""
-    return max(16, -(-t // 16) * 16)
-
-
-def as_sequence_list(sequences, name: str = "sequences", emission_dim: int | None = None) -> list[np.ndarray]:
-    """Validate ``sequences`` (a list of ``(T_n, D)`` arrays, or one ``(T, D)`` array) into a list."""
-    if isinstance(sequences, np.ndarray | jax.Array) and np.ndim(sequences) == 2:
-        sequences = [sequences]
-    try:
-        seqs = list(sequences)
-    except TypeError:
-        raise ShapeError(f"{name} must be a list of (T, D) arrays, got {type(sequences).__name__}") from None
-    if not seqs:
-        raise InvalidValueError(f"{name} is empty; expected at least one (T, D) sequence")
-    out = []
-    d = emission_dim
-    for n, s in enumerate(seqs):
-        a = np.asarray(s)
-        if a.dtype.kind not in "fiub":
-            raise InvalidValueError(f"{name}[{n}] must be numeric, got dtype {a.dtype}")
-        _, dn = check_observations(f"{name}[{n}]", a)
-        if d is None:
-            d = dn
-        elif dn != d:
-            what = f"emission_dim={d}" if emission_dim is not None else f"{d} like {name}[0]"
-            raise ShapeError(f"{name}[{n}] has {dn} channels but expected {what}")
-        out.append(a)
-    return out
-
-
-def prepare_batch(seqs: Sequence[np.ndarray], dtype) -> tuple[jax.Array, jax.Array, np.ndarray]:
-    """Zero-pad validated sequences to a bucketed length: ``(x (N, T, D), mask (N, T), lengths (N,))``."""
-    lengths = np.array([s.shape[0] for s in seqs])
-    t_max = _bucket(int(lengths.max()))
-    d = seqs[0].shape[1]
-    x = np.zeros((len(seqs), t_max, d), dtype=np.float64)
-    mask = np.zeros((len(seqs), t_max), dtype=bool)
-    for n, s in enumerate(seqs):
-        x[n, : s.shape[0]] = s
-        mask[n, : s.shape[0]] = True
-    return jnp.asarray(x, dtype), jnp.asarray(mask), lengths
-
-
-def prepare_observed(observed, seqs: Sequence[np.ndarray], t_max: int) -> jax.Array:
-    """Pad per-sequence ``(T_n, D)`` observed masks to ``(N, t_max, D)`` (padding observed, masked anyway)."""
-    from .._validate import check_observed
-
-    out = np.ones((len(seqs), t_max, seqs[0].shape[1]), dtype=bool)
-    for n, (o, s) in enumerate(zip(observed, seqs, strict=True)):
-        o = np.asarray(o)
-        check_observed(f"observed[{n}]", o, s.shape)
-        out[n, : s.shape[0]] = o.astype(bool)
-    return jnp.asarray(out)
-
-
-def default_dtype(seqs: Sequence[np.ndarray]):
-    """float64 when x64 is enabled and the data are float64, else float32 (JAX's default)."""
-    return jax.dtypes.canonicalize_dtype(np.result_type(np.float32, *[s.dtype for s in seqs]))
-
-
-# ---------------------------------------------------------------------------------------------
 # Initialisation and Step 4
 # ---------------------------------------------------------------------------------------------
-
-MAX_INIT_FRAMES = 5000
-"""k-means runs on at most this many frames (a seeded random subset); all frames are then labelled."""
-
-
-def kmeans_params(seqs: Sequence[np.ndarray], num_states: int, *, seed: int = 0, n_init: int = 10,
-                  min_variance: float = 1e-3, max_frames: int = MAX_INIT_FRAMES):
-    """Initial HMM parameters from k-means (method.md §2.5), as float64 NumPy arrays.
-
-    k-means (``n_init`` restarts) on all frames, or on a seeded random subset of ``max_frames``
-    frames for large data; every frame then gets its nearest centre. Per cluster: mean and
-    diagonal variance plus ``min_variance`` (the global variance for clusters of < 2 frames);
-    :math:`\\pi` from first-frame labels and :math:`A` from label transitions, each with one
-    pseudo-count per entry.
-
-    Returns:
-        ``(initial_probs (Q,), transition_matrix (Q, Q), means (Q, D), variances (Q, D))``.
-
-    Raises:
-        InvalidValueError: ``num_states`` larger than the number of frames.
-    """
-    q = int(num_states)
-    frames = np.concatenate([np.asarray(s, np.float64) for s in seqs], axis=0)
-    total = frames.shape[0]
-    if q > total:
-        raise InvalidValueError(f"num_states={q} exceeds the number of training frames ({total}); "
-                                "use fewer states or more data")
-    rng = np.random.default_rng(seed)
-    sub = frames if total <= max_frames else frames[np.sort(rng.choice(total, max_frames, replace=False))]
-    centres, _ = kmeans(sub, q, seed=seed, n_init=n_init)
-    cc = np.einsum("kd,kd->k", centres, centres)
-    labels = np.argmin(cc[None, :] - 2.0 * frames @ centres.T, axis=1)
-    glob = frames.var(axis=0)
-    means = centres.copy()
-    var = np.empty_like(centres)
-    for j in range(q):
-        members = frames[labels == j]
-        if members.shape[0] > 0:
-            means[j] = members.mean(axis=0)
-        var[j] = members.var(axis=0) if members.shape[0] > 1 else glob
-    var = np.maximum(var, 0.0) + min_variance
-    pi = np.ones(q)
-    a = np.ones((q, q))
-    offset = 0
-    for s in seqs:
-        lab = labels[offset: offset + s.shape[0]]
-        offset += s.shape[0]
-        pi[lab[0]] += 1
-        np.add.at(a, (lab[:-1], lab[1:]), 1.0)
-    return pi / pi.sum(), a / a.sum(axis=1, keepdims=True), means, var
-
 
 def initial_hyper(seqs: Sequence[np.ndarray], config: EBConfig, dtype) -> tuple[HHMMHyper, jax.Array]:
     """Initial :math:`\\alpha` per method.md §2.5; returns ``(hyper, cluster_means (Q, D))``."""
@@ -340,7 +230,7 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
         config: :class:`EBConfig`.
         init: optional starting hyperparameters (skips the k-means initialisation).
         callback: ``callback(iteration, objective)`` after every Step 3 (iteration 0 = initial).
-        dtype: computation dtype (default: :func:`default_dtype`).
+        dtype: computation dtype (default: :func:`~posehmm.hmm.batch.default_dtype`).
 
     Returns:
         ``((hyper, theta), info)``: the fitted :class:`HHMMHyper`, the training sequences'
@@ -353,7 +243,7 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
         method.md §2 (Algorithm 1 of the supplement, eqs. 17-21).
     """
     start = time.perf_counter()
-    seqs = as_sequence_list(sequences)
+    seqs = check_sequences(sequences)
     dtype = default_dtype(seqs) if dtype is None else jax.dtypes.canonicalize_dtype(dtype)
     x, mask, _ = prepare_batch(seqs, dtype)
     frames = np.concatenate([np.asarray(s, np.float64) for s in seqs])

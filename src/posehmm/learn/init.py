@@ -62,7 +62,7 @@ def kmeans_init(sequences: Sequence[np.ndarray], num_states: int, *, seed: int =
     """
     import jax.numpy as jnp
 
-    from ..hmm.params import HMMParams
+    from ..params import HMMParams
 
     seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
     frames = np.concatenate(seqs, axis=0)
@@ -85,3 +85,54 @@ def kmeans_init(sequences: Sequence[np.ndarray], num_states: int, *, seed: int =
     a /= a.sum(axis=1, keepdims=True)
     params = HMMParams(jnp.asarray(pi), jnp.asarray(a), jnp.asarray(centres), jnp.asarray(0.5 * np.log(var)))
     return params, per_seq
+
+
+MAX_INIT_FRAMES = 5000
+"""k-means runs on at most this many frames (a seeded random subset); all frames are then labelled."""
+
+
+def kmeans_params(seqs: Sequence[np.ndarray], num_states: int, *, seed: int = 0, n_init: int = 10,
+                  min_variance: float = 1e-3, max_frames: int = MAX_INIT_FRAMES):
+    """Initial HMM parameters from k-means (method.md §2.5), as float64 NumPy arrays.
+
+    k-means (``n_init`` restarts) on all frames, or on a seeded random subset of ``max_frames``
+    frames for large data; every frame then gets its nearest centre. Per cluster: mean and
+    diagonal variance plus ``min_variance`` (the global variance for clusters of < 2 frames);
+    :math:`\\pi` from first-frame labels and :math:`A` from label transitions, each with one
+    pseudo-count per entry.
+
+    Returns:
+        ``(initial_probs (Q,), transition_matrix (Q, Q), means (Q, D), variances (Q, D))``.
+
+    Raises:
+        InvalidValueError: ``num_states`` larger than the number of frames.
+    """
+    q = int(num_states)
+    frames = np.concatenate([np.asarray(s, np.float64) for s in seqs], axis=0)
+    total = frames.shape[0]
+    if q > total:
+        raise InvalidValueError(f"num_states={q} exceeds the number of training frames ({total}); "
+                                "use fewer states or more data")
+    rng = np.random.default_rng(seed)
+    sub = frames if total <= max_frames else frames[np.sort(rng.choice(total, max_frames, replace=False))]
+    centres, _ = kmeans(sub, q, seed=seed, n_init=n_init)
+    cc = np.einsum("kd,kd->k", centres, centres)
+    labels = np.argmin(cc[None, :] - 2.0 * frames @ centres.T, axis=1)
+    glob = frames.var(axis=0)
+    means = centres.copy()
+    var = np.empty_like(centres)
+    for j in range(q):
+        members = frames[labels == j]
+        if members.shape[0] > 0:
+            means[j] = members.mean(axis=0)
+        var[j] = members.var(axis=0) if members.shape[0] > 1 else glob
+    var = np.maximum(var, 0.0) + min_variance
+    pi = np.ones(q)
+    a = np.ones((q, q))
+    offset = 0
+    for s in seqs:
+        lab = labels[offset: offset + s.shape[0]]
+        offset += s.shape[0]
+        pi[lab[0]] += 1
+        np.add.at(a, (lab[:-1], lab[1:]), 1.0)
+    return pi / pi.sum(), a / a.sum(axis=1, keepdims=True), means, var

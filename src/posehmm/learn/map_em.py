@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ..hmm.params import HMMParams
-from ..models.hyper import HHMMHyper, SequenceParams
+from ..params import HMMParams
+from ..params import HHMMHyper, SequenceParams
 from ..priors import dirichlet, gaussian
 from .em import SufficientStats, e_step
 
@@ -151,7 +151,7 @@ def map_em(hyper: HHMMHyper, theta0: SequenceParams, x, mask, observed, centre, 
     compilation for a given ``(N, T, D, Q)``.
 
     Args:
-        hyper: :class:`~posehmm.models.hyper.HHMMHyper` (fixed).
+        hyper: :class:`~posehmm.params.HHMMHyper` (fixed).
         theta0: starting :class:`SequenceParams` ``(N, Q, Q)``, ``(N, Q, D)`` (usually the prior mean).
         x: ``(N, T, D)`` padded observations; mask: ``(N, T)`` bool; observed: ``(N, T, D)`` bool or None.
         centre: ``(D,)`` offset the statistics are accumulated about (e.g. the data mean).

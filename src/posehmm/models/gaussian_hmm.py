@@ -21,13 +21,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._random import as_key
 from ..errors import InvalidValueError
-from ..hmm.params import HMMParams
+from ..params import HMMParams
 from ..learn.em import fit_em
-from ..learn.empirical_bayes import as_sequence_list, default_dtype, kmeans_params, prepare_batch
-from .hhmm import (FitInfo, ModelFileMixin, Samples, Score, _batch_impute, _check_sample_args, _make_score, _prepare,
-                   batch_log_likelihood, sample_sequences)
-from .hyper import HHMMHyper, SequenceParams
+from ..hmm.batch import check_sequences, default_dtype, prepare_batch
+from ..learn.init import kmeans_params
+from ..params import HHMMHyper, SequenceParams
+from ..registry import register_kind
+from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
+from .hhmm import _batch_impute, _check_sample_args, _prepare, batch_log_likelihood, sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
@@ -63,7 +66,8 @@ def _as_hyper(params: HMMParams) -> HHMMHyper:
     return HHMMHyper(params.initial_probs, params.log_sigma, ones, params.means, jnp.zeros_like(params.means))
 
 
-class GaussianHMM(ModelFileMixin):
+@register_kind("hmm")
+class GaussianHMM(MotionModel):
     """Diagonal-Gaussian HMM fitted by Baum-Welch; the ``"hmm"`` baseline of method.md §6.
 
     Attributes (after ``fit`` or ``load``): ``params`` (:class:`~posehmm.hmm.HMMParams`), ``info``
@@ -118,15 +122,15 @@ class GaussianHMM(ModelFileMixin):
         self._require_fitted()
         return self.params
 
-    def fit(self, sequences, *, callback=None) -> "GaussianHMM":
+    def fit(self, sequences, *, callback=None, progress: bool = False) -> "GaussianHMM":
         """Baum-Welch from the k-means initialisation; returns ``self``.
 
-        ``callback(iteration, log_likelihood)`` is called before every update.
+        ``callback(iteration, log_likelihood)`` is called before every update; ``progress`` shows a bar.
         """
         import time
 
         start = time.perf_counter()
-        seqs = as_sequence_list(sequences)
+        seqs = check_sequences(sequences)
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
@@ -137,8 +141,9 @@ class GaussianHMM(ModelFileMixin):
         if c.max_iter == 0:
             params, trace, conv = init, np.zeros(0), False
         else:
-            params, info = fit_em(init, x, mask, num_iters=c.max_iter, tol=c.tol, min_variance=c.min_variance,
-                                  callback=callback)
+            with iteration_bar("HMM", callback, progress) as cb:
+                params, info = fit_em(init, x, mask, num_iters=c.max_iter, tol=c.tol, min_variance=c.min_variance,
+                                      callback=cb)
             trace, conv = info.log_likelihoods, info.converged
         self.params = params
         self.info = FitInfo("hmm", trace, len(trace), conv, time.perf_counter() - start, None)
@@ -170,7 +175,7 @@ class GaussianHMM(ModelFileMixin):
         self._require_fitted()
         n, t = _check_sample_args(num_sequences, num_timesteps)
         theta = self._theta_batch(n)
-        states, x = sample_sequences(key, self.params.initial_probs, self.params.log_sigma, theta, t)
+        states, x = sample_sequences(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
         return Samples(x, states, SequenceParams(np.asarray(theta.transition_matrix), np.asarray(theta.means)))
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
@@ -184,6 +189,24 @@ class GaussianHMM(ModelFileMixin):
                                        theta.means, xb, mask, o))
         rec = [out[i, : int(t)] for i, t in enumerate(lengths)]
         return rec[0] if single else rec
+
+    def to_file(self) -> tuple[dict, dict]:
+        """Arrays :data:`~posehmm.models.io.HMM_ARRAYS` and the metadata of a model file."""
+        from .io import HMM_ARRAYS
+
+        arrays = {name: np.asarray(getattr(self.params, name)) for name in HMM_ARRAYS}
+        return arrays, {"num_states": self.params.num_states, "emission_dim": self.params.emission_dim,
+                        "config": self.config.to_dict(), "seed": self.config.seed}
+
+    @classmethod
+    def from_file(cls, path, arrays: dict, meta: dict) -> "GaussianHMM":
+        """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
+        from .io import HMM_ARRAYS, file_config, file_fit_info, require_arrays
+
+        q, d, config = file_config(path, meta, HMMConfig)
+        require_arrays(path, arrays, HMM_ARRAYS, q, d)
+        params = HMMParams(*(jnp.asarray(arrays[name]) for name in HMM_ARRAYS))
+        return cls.from_params(params, info=file_fit_info(meta), **config)
 
     def __repr__(self) -> str:
         return f"GaussianHMM(num_states={self.num_states}, {'fitted' if self.is_fitted else 'unfitted'})"

@@ -19,105 +19,32 @@ Examples:
 from __future__ import annotations
 
 from functools import partial
-from typing import Any, NamedTuple
+import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._random import as_key, host_rng
 from ..errors import InvalidValueError, ShapeError
-from ..hmm.inference import _posteriors
-from ..hmm.params import HMMParams
-from ..hmm.sample import _sample
-from ..learn.empirical_bayes import EBConfig, as_sequence_list, fit_empirical_bayes, prepare_batch, prepare_observed
+from ..hmm.inference import posteriors_kernel
+from ..params import HMMParams
+from ..hmm.sample import sample_kernel
+from ..hmm.batch import check_sequences, prepare_batch, prepare_observed
+from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
 from ..learn.map_em import map_em
-from .hyper import HHMMHyper, SequenceParams, hmm_params, prior_mean
+from ..params import HHMMHyper, SequenceParams, hmm_params, prior_mean
+from ..registry import register_kind
+from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
 
-__all__ = ["HHMM", "FitInfo", "Score", "Samples", "sample_theta", "sample_sequences", "batch_log_likelihood"]
-
-
-class FitInfo(NamedTuple):
-    """What a ``fit`` did.
-
-    Attributes:
-        method: ``"hhmm-m"``, ``"hmm"``, ...
-        objective: the objective after every iteration (eq. 18 for HHMM-M; the log-likelihood
-            before each update for Baum-Welch).
-        num_iterations: outer iterations.
-        converged: stopped on the tolerance rather than the iteration limit.
-        seconds: wall time, compilation included.
-        details: the learner's own info record (:class:`~posehmm.learn.empirical_bayes.EBInfo`, ...).
-    """
-
-    method: str
-    objective: np.ndarray
-    num_iterations: int
-    converged: bool
-    seconds: float
-    details: Any = None
-
-    def summary(self) -> dict:
-        """JSON-ready dictionary (no ``details``)."""
-        obj = [float(v) for v in np.asarray(self.objective)]
-        return {"method": self.method, "objective": obj[-1] if obj else None, "objective_trace": obj,
-                "iterations": int(self.num_iterations), "converged": bool(self.converged),
-                "seconds": float(self.seconds)}
-
-
-class Score(NamedTuple):
-    """Held-out log-likelihood of a set of sequences.
-
-    Attributes:
-        per_frame_log_likelihood: mean over sequences of :math:`\\log P(X_n) / T_n`.
-        per_sequence: ``(N,)`` :math:`\\log P(X_n) / T_n` (normalised by frames, not by ``T D``).
-        log_likelihood: ``(N,)`` :math:`\\log P(X_n)`.
-        num_frames: ``(N,)`` :math:`T_n`.
-    """
-
-    per_frame_log_likelihood: float
-    per_sequence: np.ndarray
-    log_likelihood: np.ndarray
-    num_frames: np.ndarray
-
-    def to_dict(self) -> dict:
-        return {"per_frame_log_likelihood": float(self.per_frame_log_likelihood),
-                "per_sequence": [float(v) for v in self.per_sequence],
-                "log_likelihood": [float(v) for v in self.log_likelihood],
-                "num_frames": [int(v) for v in self.num_frames]}
-
-
-class Samples(NamedTuple):
-    """Generated sequences.
-
-    Attributes:
-        x: ``(N, T, D)`` frames. states: ``(N, T)`` int32 hidden states (NumPy arrays).
-        theta: the per-sequence :class:`SequenceParams` they were drawn with (``(N, Q, Q)``, ``(N, Q, D)``).
-    """
-
-    x: jax.Array
-    states: jax.Array
-    theta: SequenceParams
-
-
-def _make_score(ll, lengths) -> Score:
-    ll = np.asarray(ll, np.float64)
-    lengths = np.asarray(lengths)
-    per = ll / lengths
-    return Score(float(per.mean()), per, ll, lengths)
+__all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "sample_theta", "sample_sequences",
+           "batch_log_likelihood"]
 
 
 # ---------------------------------------------------------------------------------------------
 # Jitted kernels (module level, so repeated calls with the same shapes compile nothing)
 # ---------------------------------------------------------------------------------------------
-
-def host_rng(key) -> np.random.Generator:
-    """A NumPy generator seeded deterministically by the bits of a JAX PRNG key."""
-    try:
-        data = jax.random.key_data(key)
-    except TypeError:
-        data = key
-    return np.random.default_rng(np.asarray(data, dtype=np.uint32).ravel().tolist())
-
 
 def sample_theta(key, hyper: HHMMHyper, num_sequences: int, tied_means=None) -> SequenceParams:
     """Draw :math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)`: :math:`A_{n,q\\cdot} \\sim \\mathrm{Dir}(\\eta_{q\\cdot})`,
@@ -151,7 +78,7 @@ SAMPLE_CHUNK = 16
 @partial(jax.jit, static_argnames=("num_timesteps",))
 def _sample_chunk(keys, initial_probs, log_sigma, a, mu, *, num_timesteps: int):
     def one(k, an, mn):
-        return _sample(k, HMMParams(initial_probs, an, mn, log_sigma), num_timesteps)
+        return sample_kernel(k, HMMParams(initial_probs, an, mn, log_sigma), num_timesteps)
 
     return jax.vmap(one)(keys, a, mu)
 
@@ -183,7 +110,7 @@ def _batch_impute(initial_probs, log_sigma, a, mu, x, mask, observed):
     """Posterior-mean imputation :math:`\\hat x_{td} = \\sum_q \\gamma_t(q) \\mu_{qd}` (method.md §5.3)."""
 
     def one(an, mn, xn, maskn, on):
-        post = _posteriors(HMMParams(initial_probs, an, mn, log_sigma), xn, maskn, on)
+        post = posteriors_kernel(HMMParams(initial_probs, an, mn, log_sigma), xn, maskn, on)
         return jnp.where(on, xn, post.smoothed_probs @ mn)
 
     return jax.vmap(one)(a, mu, x, mask, observed)
@@ -223,7 +150,7 @@ def _clean_missing(x, observed, name: str):
 def _prepare(sequences, observed, emission_dim: int, dtype):
     """Validate and pad ``sequences`` (and per-sequence ``observed`` masks, default all True)."""
     if observed is None:
-        seqs = as_sequence_list(sequences, emission_dim=emission_dim)
+        seqs = check_sequences(sequences, emission_dim=emission_dim)
         obs = [np.ones(s.shape, bool) for s in seqs]
     else:
         if isinstance(sequences, np.ndarray | jax.Array) and np.ndim(sequences) == 2:
@@ -232,7 +159,7 @@ def _prepare(sequences, observed, emission_dim: int, dtype):
         if len(sequences) != len(observed):
             raise ShapeError(f"got {len(sequences)} sequences but {len(observed)} observed masks")
         pairs = [_clean_missing(s, o, f"sequences[{n}]") for n, (s, o) in enumerate(zip(sequences, observed))]
-        seqs = as_sequence_list([p[0] for p in pairs], emission_dim=emission_dim)
+        seqs = check_sequences([p[0] for p in pairs], emission_dim=emission_dim)
         obs = [p[1] for p in pairs]
     x, mask, lengths = prepare_batch(seqs, dtype)
     return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths
@@ -245,35 +172,36 @@ def _check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
     return n, t
 
 
-class ModelFileMixin:
-    """``save``/``load`` through :mod:`posehmm.models.io` (shared by :class:`HHMM` and ``GaussianHMM``)."""
+def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
+    """``hyper`` as JAX arrays of strong dtype (one jit cache entry), with shapes and values checked."""
+    from .._validate import check_probability_vector
 
-    def save(self, path, *, preprocessing: dict | None = None) -> None:
-        """Write the model (``.npz`` arrays + JSON metadata, atomically); see :mod:`posehmm.models.io`."""
-        from .io import save
-
-        save(self, path, preprocessing=preprocessing)
-
-    @classmethod
-    def load(cls, path):
-        """Read a model file; an error if it holds another kind of model."""
-        from .io import load
-
-        model = load(path)
-        if not isinstance(model, cls):
-            raise InvalidValueError(f"{path} holds a {type(model).__name__} ({model.kind}), not a {cls.__name__}")
-        return model
+    hyper = HHMMHyper(*(jnp.asarray(np.asarray(v)) for v in hyper))   # strong dtypes: one jit cache entry
+    q, d = hyper.num_states, hyper.emission_dim
+    for name, shape in (("initial_probs", (q,)), ("log_sigma", (q, d)), ("concentration", (q, q)),
+                        ("prior_means", (q, d)), ("prior_log_scale", (q, d))):
+        v = np.asarray(getattr(hyper, name))
+        if v.shape != shape:
+            raise ShapeError(f"hyper.{name} must have shape {shape}, got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise InvalidValueError(f"hyper.{name} must be finite")
+    check_probability_vector("hyper.initial_probs", hyper.initial_probs)
+    if np.any(np.asarray(hyper.concentration) <= 0):
+        raise InvalidValueError("hyper.concentration must be > 0")
+    return hyper
 
 
-class HHMM(ModelFileMixin):
+@register_kind("hhmm-m")
+class HHMM(MotionModel):
+    hierarchical = True
+
     """Hierarchical Gaussian HMM learned by Algorithm 1 (HHMM-M), in the spirit of hmmlearn.
 
     Args:
         num_states: ``Q``.
-        tie_means, transition_update, concentration, max_iter, tol, map_em_iters, map_em_tol,
-        min_variance, min_prior_variance, prior_variance_floor, dirichlet_min_std, max_precision, warm_start, n_init,
-        seed: see :class:`~posehmm.learn.empirical_bayes.EBConfig`.
         dtype: computation dtype (default: float64 when x64 is enabled and the data are float64).
+        **config: any other field of :class:`~posehmm.learn.empirical_bayes.EBConfig` (``tie_means``,
+            ``max_iter``, ``seed``, ...), with its defaults.
 
     Attributes (after ``fit`` or ``load``):
         hyper: the fitted :class:`HHMMHyper`.
@@ -285,22 +213,10 @@ class HHMM(ModelFileMixin):
         extra: additional named arrays a learner wants saved with the model.
     """
 
-    def __init__(self, num_states: int = 10, *, tie_means: bool = False, transition_update: str = "mean",
-                 concentration: float | None = None, max_iter: int = 30, tol: float = 1e-4,
-                 map_em_iters: int = 10, map_em_tol: float = 1e-4, min_variance: float = 1e-3,
-                 min_prior_variance: float = 1e-6, prior_variance_floor: float = 0.1,
-                 dirichlet_min_std: float = 1e-3, max_precision: float = 1e6,
-                 warm_start: bool = True, n_init: int = 10, seed: int = 0, dtype=None):
-        self.config = EBConfig(num_states=int(num_states), tie_means=bool(tie_means),
-                               transition_update=transition_update, concentration=concentration,
-                               max_iter=int(max_iter), tol=float(tol), map_em_iters=int(map_em_iters),
-                               map_em_tol=float(map_em_tol), min_variance=float(min_variance),
-                               min_prior_variance=float(min_prior_variance),
-                               prior_variance_floor=float(prior_variance_floor),
-                               dirichlet_min_std=float(dirichlet_min_std), max_precision=float(max_precision),
-                               warm_start=bool(warm_start), n_init=int(n_init), seed=int(seed))
+    def __init__(self, num_states: int = 10, *, dtype=None, **config):
+        self.config = EBConfig(num_states=num_states, **config)
         self.dtype = dtype
-        self.kind = "hhmm-m"
+        self.kind = type(self).kind
         self.hyper: HHMMHyper | None = None
         self.tied_means = None
         self.train_theta: SequenceParams | None = None
@@ -312,31 +228,20 @@ class HHMM(ModelFileMixin):
     # -- construction --------------------------------------------------------------------------
 
     @classmethod
-    def from_hyper(cls, hyper: HHMMHyper, *, kind: str = "hhmm-m", tied_means=None, info: FitInfo | None = None,
+    def from_hyper(cls, hyper: HHMMHyper, *, kind: str | None = None, tied_means=None, info: FitInfo | None = None,
                    preprocessing: dict | None = None, extra: dict | None = None, **config) -> "HHMM":
-        """Wrap given hyperparameters (e.g. learned adversarially, ``kind="hhmm-a"``) as a fitted model.
+        """Wrap given hyperparameters as a fitted model of this class's kind.
 
-        ``config`` takes the constructor's keyword arguments (``num_states`` defaults to the hyper's).
+        ``config`` takes the constructor's keyword arguments (``num_states`` defaults to the hyper's);
+        ``kind`` (default: the class's) is only recorded.
         """
-        from .._validate import check_probability_vector
-
-        hyper = HHMMHyper(*(jnp.asarray(np.asarray(v)) for v in hyper))   # strong dtypes: one jit cache entry
+        hyper = _checked_hyper(hyper)
         q, d = hyper.num_states, hyper.emission_dim
-        for name, shape in (("initial_probs", (q,)), ("log_sigma", (q, d)), ("concentration", (q, q)),
-                            ("prior_means", (q, d)), ("prior_log_scale", (q, d))):
-            v = np.asarray(getattr(hyper, name))
-            if v.shape != shape:
-                raise ShapeError(f"hyper.{name} must have shape {shape}, got {v.shape}")
-            if not np.all(np.isfinite(v)):
-                raise InvalidValueError(f"hyper.{name} must be finite")
-        check_probability_vector("hyper.initial_probs", hyper.initial_probs)
-        if np.any(np.asarray(hyper.concentration) <= 0):
-            raise InvalidValueError("hyper.concentration must be > 0")
         config.setdefault("num_states", q)
         if int(config["num_states"]) != q:
             raise ShapeError(f"num_states={config['num_states']} does not match the hyper's Q={q}")
         model = cls(**config)
-        model.kind = str(kind)
+        model.kind = cls.kind if kind is None else str(kind)
         model.hyper = hyper
         if tied_means is not None:
             tm = jnp.asarray(tied_means, hyper.prior_means.dtype)
@@ -384,14 +289,16 @@ class HHMM(ModelFileMixin):
 
     # -- learning --------------------------------------------------------------------------------
 
-    def fit(self, sequences, *, callback=None) -> "HHMM":
+    def fit(self, sequences, *, callback=None, progress: bool = False) -> "HHMM":
         """Fit by Algorithm 1 (:func:`~posehmm.learn.empirical_bayes.fit_empirical_bayes`); returns ``self``.
 
         Args:
             sequences: list of ``(T_n, D)`` arrays (or one ``(T, D)`` array).
             callback: ``callback(iteration, objective)`` after every outer iteration.
+            progress: show a progress bar of the outer iterations on stderr.
         """
-        (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=callback, dtype=self.dtype)
+        with iteration_bar("HHMM-M", callback, progress) as cb:
+            (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
         self.train_theta = theta
         self.tied_means = theta.means[0] if self.config.tie_means else None
@@ -490,7 +397,7 @@ class HHMM(ModelFileMixin):
         """
         self._require_fitted()
         num_sequences, num_timesteps = _check_sample_args(num_sequences, num_timesteps)
-        k_theta, k_seq = jax.random.split(key)
+        k_theta, k_seq = jax.random.split(as_key(key))
         theta = sample_theta(k_theta, self.hyper, num_sequences, self.tied_means)
         states, x = sample_sequences(k_seq, self.hyper.initial_probs, self.hyper.log_sigma, theta, num_timesteps)
         return Samples(x, states, theta)
@@ -518,7 +425,94 @@ class HHMM(ModelFileMixin):
 
     # -- files -------------------------------------------------------------------------------------
 
+    def to_file(self) -> tuple[dict, dict]:
+        """Arrays :data:`~posehmm.models.io.HYPER_ARRAYS` (+ ``tied_means``) and the metadata of a model file."""
+        from .io import HYPER_ARRAYS
+
+        arrays = {name: np.asarray(getattr(self.hyper, name)) for name in HYPER_ARRAYS}
+        if self.tied_means is not None:
+            arrays["tied_means"] = np.asarray(self.tied_means)
+        return arrays, {"num_states": self.hyper.num_states, "emission_dim": self.hyper.emission_dim,
+                        "config": self.config.to_dict(), "seed": self.config.seed}
+
+    @classmethod
+    def from_file(cls, path, arrays: dict, meta: dict) -> "HHMM":
+        """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
+        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays
+
+        q, d, config = file_config(path, meta, EBConfig)
+        tied = "tied_means" in arrays
+        config["tie_means"] = tied
+        require_arrays(path, arrays, HYPER_ARRAYS + (("tied_means",) if tied else ()), q, d)
+        hyper = HHMMHyper(*(jnp.asarray(arrays[name]) for name in HYPER_ARRAYS))
+        return cls.from_hyper(hyper, kind=meta.get("kind"), tied_means=arrays.get("tied_means"),
+                              info=file_fit_info(meta), **config)
+
     def __repr__(self) -> str:
         state = "fitted" if self.is_fitted else "unfitted"
         return f"HHMM(num_states={self.num_states}, kind={self.kind!r}, tie_means={self.config.tie_means}, {state})"
 
+
+@register_kind("hhmm-a")
+class AdversarialHHMM(HHMM):
+    """HHMM-A: the hierarchical HMM whose hyperparameters are learned adversarially (method.md §3.2),
+    started from HHMM-M (:func:`posehmm.learn.adversarial.fit_adversarial`).
+
+    Args:
+        num_states: ``Q``.
+        discriminator: ``"hmm"`` (HMM pair, default) or ``"cnn"``.
+        epochs: adversarial epochs.
+        checkpoint_dir: if given, the adversarial state is checkpointed there after every epoch.
+        resume: continue from the checkpoint in ``checkpoint_dir`` (the HHMM-M stage is then skipped).
+        dtype: computation dtype.
+        **config: fields of :class:`~posehmm.learn.empirical_bayes.EBConfig` (the HHMM-M start and
+            the adaptation, ``seed`` included) and of :class:`~posehmm.learn.adversarial.AdversarialConfig`.
+
+    After ``fit``, ``info.details`` is the :class:`~posehmm.learn.adversarial.AdversarialInfo` and the
+    per-epoch history is in ``extra`` (saved with the model).
+    """
+
+    def __init__(self, num_states: int = 10, *, discriminator: str = "hmm", epochs: int = 120,
+                 checkpoint_dir=None, resume: bool = False, dtype=None, **config):
+        from ..learn.adversarial import AdversarialConfig
+
+        adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs"}
+        self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
+        super().__init__(num_states, dtype=dtype, **config)
+        self.discriminator, self.epochs = discriminator, int(epochs)
+        self.checkpoint_dir, self.resume = checkpoint_dir, bool(resume)
+
+    def fit(self, sequences, *, callback=None, progress: bool = False, init: HHMM | None = None) -> "AdversarialHHMM":
+        """HHMM-M (or ``init``, an already fitted :class:`HHMM`), then the adversarial phase; returns ``self``.
+
+        ``callback(step, value)`` is called after every HHMM-M iteration and every adversarial epoch
+        (``value`` = the discriminator loss :math:`-V`).
+        """
+        from ..learn.adversarial import CHECKPOINT_NAME, HISTORY_FIELDS, fit_adversarial
+
+        t0 = time.perf_counter()
+        q, seed = self.config.num_states, self.config.seed
+        ckpt = Path(self.checkpoint_dir) / CHECKPOINT_NAME if self.checkpoint_dir is not None else None
+        start = None
+        if not (self.resume and ckpt is not None and ckpt.exists()):
+            if init is None:
+                init = HHMM(num_states=q, dtype=self.dtype,
+                            **{k: v for k, v in self.config.to_dict().items() if k != "num_states"})
+                init.fit(sequences, callback=callback, progress=progress)
+            start = init.hyper
+
+        def on_epoch(epoch, row):
+            if callback is not None:
+                callback(epoch, row["d_loss"])
+
+        hyper, info = fit_adversarial(list(sequences), start, seed=seed, num_states=q,
+                                      discriminator=self.discriminator, epochs=self.epochs,
+                                      checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,
+                                      progress=progress, **self.adversarial_options)
+        self.hyper = _checked_hyper(hyper)
+        self.tied_means = init.tied_means if init is not None else None
+        self.train_theta = None
+        self.info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
+                            time.perf_counter() - t0, info)
+        self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in HISTORY_FIELDS}
+        return self

@@ -5,40 +5,39 @@ Layout (format version 1): the archive holds one array per parameter (names per 
 object::
 
     {"format": "posehmm.model", "format_version": 1, "posehmm_version": "...",
-     "kind": "hhmm-m" | "hhmm-a" | "hmm", "num_states": Q, "emission_dim": D, "dtype": "float64",
-     "arrays": [...], "config": {...}, "seed": 0, "preprocessing": {...} | null,
+     "kind": "hhmm-m" | "hhmm-a" | "hmm" | "crbm" | ..., "num_states": Q, "emission_dim": D,
+     "dtype": "float64", "arrays": [...], "config": {...}, "seed": 0, "preprocessing": {...} | null,
       "training": {...} | null, "data": {...} | null}
 
-Kinds ``"hhmm-m"`` (maximum likelihood, Algorithm 1) and ``"hhmm-a"`` (adversarial) store the
-same :class:`~posehmm.models.hyper.HHMMHyper` arrays (``initial_probs``, ``log_sigma``,
-``concentration``, ``prior_means``, ``prior_log_scale``, optionally ``tied_means``) and load as
-:class:`~posehmm.models.hhmm.HHMM`; ``"hmm"`` stores :class:`~posehmm.hmm.HMMParams` arrays and loads
-as :class:`~posehmm.models.gaussian_hmm.GaussianHMM`. Writes are atomic (temporary file in the same
-directory, then ``os.replace``). Reading an unknown format version, an unknown kind or a corrupt
-or truncated file raises :class:`~posehmm.errors.ModelFileError` naming the file.
+The file's ``kind`` picks the class through :mod:`posehmm.registry`; each kind owns its arrays
+through the :class:`~posehmm.models.base.MotionModel` hooks ``to_file``/``from_file``. Kinds
+``"hhmm-m"`` and ``"hhmm-a"`` store the :class:`~posehmm.params.HHMMHyper` arrays
+(:data:`HYPER_ARRAYS`, optionally ``tied_means``); ``"hmm"`` stores :class:`~posehmm.params.HMMParams`
+arrays (:data:`HMM_ARRAYS`); the baselines store their own. Writes are atomic (temporary file in the
+same directory, then ``os.replace``). Reading an unknown format version, an unknown kind or a
+corrupt or truncated file raises :class:`~posehmm.errors.ModelFileError` naming the file.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .._files import default_file_mode
+from .. import registry
+from .._files import atomic_write
 from .._version import __version__
-from ..errors import ModelFileError
+from ..errors import InvalidValueError, ModelFileError, PosehmmError
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "HHMM_KINDS", "save", "load", "write_model_file", "read_model_file"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "HYPER_ARRAYS", "HMM_ARRAYS", "save", "load", "write_model_file",
+           "read_model_file"]
 
 FORMAT = "posehmm.model"
 FORMAT_VERSION = 1
-HHMM_KINDS = ("hhmm-m", "hhmm-a")
-_HYPER_ARRAYS = ("initial_probs", "log_sigma", "concentration", "prior_means", "prior_log_scale")
-_HMM_ARRAYS = ("initial_probs", "transition_matrix", "means", "log_sigma")
+HYPER_ARRAYS = ("initial_probs", "log_sigma", "concentration", "prior_means", "prior_log_scale")
+HMM_ARRAYS = ("initial_probs", "transition_matrix", "means", "log_sigma")
 _META_KEY = "__metadata__"
 
 
@@ -71,19 +70,7 @@ def write_model_file(path, kind: str, arrays: dict, metadata: dict) -> None:
         if a.dtype == object:
             raise ModelFileError(f"array {name!r} has dtype object; model files hold numeric arrays only")
     payload[_META_KEY] = np.array(text)
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    os.chmod(tmp, default_file_mode())
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: np.savez(f, **payload))
 
 
 def read_model_file(path) -> tuple[str, dict, dict]:
@@ -133,7 +120,8 @@ def read_model_file(path) -> tuple[str, dict, dict]:
     return kind, arrays, meta
 
 
-def _require(path, arrays: dict, names, q: int, d: int) -> None:
+def require_arrays(path, arrays: dict, names, q: int, d: int) -> None:
+    """Check that ``arrays`` holds ``names`` with the HMM family's shapes for ``Q = q``, ``D = d``, finite."""
     shapes = {"initial_probs": (q,), "transition_matrix": (q, q), "concentration": (q, q), "means": (q, d),
               "log_sigma": (q, d), "prior_means": (q, d), "prior_log_scale": (q, d), "tied_means": (q, d)}
     for name in names:
@@ -146,105 +134,71 @@ def _require(path, arrays: dict, names, q: int, d: int) -> None:
             raise ModelFileError(f"{path}: array {name!r} must be finite floating point")
 
 
-def _training_summary(info) -> dict | None:
-    if info is None:
+def file_config(path, meta: dict, config_class) -> tuple[int, int, dict]:
+    """``(Q, D, config)`` of an HMM-family file: the stored config restricted to ``config_class``'s fields."""
+    try:
+        q, d = int(meta["num_states"]), int(meta["emission_dim"])
+    except (KeyError, TypeError, ValueError):
+        raise ModelFileError(f"{path}: metadata lacks num_states/emission_dim") from None
+    config = meta.get("config") or {}
+    if not isinstance(config, dict):
+        raise ModelFileError(f"{path}: config must be a JSON object")
+    known = set(config_class.__dataclass_fields__)
+    return q, d, {k: v for k, v in config.items() if k in known}
+
+
+def file_fit_info(meta: dict):
+    """The :class:`~posehmm.models.base.FitInfo` stored in a file's ``training`` record (or None)."""
+    from .base import FitInfo
+
+    training = meta.get("training")
+    if not isinstance(training, dict):
         return None
-    return info.summary()
+    return FitInfo(str(training.get("method", meta.get("kind"))),
+                   np.asarray(training.get("objective_trace", []), np.float64), int(training.get("iterations", 0)),
+                   bool(training.get("converged", False)), float(training.get("seconds", 0.0)), None)
 
 
 def save(model, path, *, preprocessing: dict | None = None) -> None:
-    """Write a fitted :class:`~posehmm.models.hhmm.HHMM` or :class:`~posehmm.models.gaussian_hmm.GaussianHMM`.
+    """Write a fitted model of any registered kind (its ``to_file`` arrays and metadata).
 
-    ``preprocessing`` (a JSON-ready dict, e.g. ``Pipeline.to_json()``) overrides ``model.preprocessing``.
+    ``preprocessing`` (a JSON-ready dict, e.g. ``Pipeline.to_dict()``) overrides ``model.preprocessing``.
     """
-    from .gaussian_hmm import GaussianHMM
-    from .hhmm import HHMM
-
-    model._require_fitted()
-    prep = model.preprocessing if preprocessing is None else preprocessing
-    extra = {f"extra.{k}": np.asarray(v) for k, v in model.extra.items()}
-    if isinstance(model, HHMM):
-        arrays = {name: np.asarray(getattr(model.hyper, name)) for name in _HYPER_ARRAYS}
-        if model.tied_means is not None:
-            arrays["tied_means"] = np.asarray(model.tied_means)
-        q, d = model.hyper.num_states, model.hyper.emission_dim
-    elif isinstance(model, GaussianHMM):
-        arrays = {name: np.asarray(getattr(model.params, name)) for name in _HMM_ARRAYS}
-        q, d = model.params.num_states, model.params.emission_dim
-    else:
-        raise ModelFileError(f"cannot save a {type(model).__name__}")
-    arrays.update(extra)
-    meta = {"num_states": q, "emission_dim": d, "dtype": str(arrays["initial_probs"].dtype),
-            "config": model.config.to_dict(), "seed": model.config.seed, "preprocessing": prep,
-            "training": _training_summary(model.info), "data": getattr(model, "data_info", None)}
+    if not getattr(model, "is_fitted", False):
+        raise InvalidValueError(f"this {type(model).__name__} is not fitted yet; call fit() or load() first")
+    arrays, meta = model.to_file()
+    arrays = {**arrays, **{f"extra.{k}": np.asarray(v) for k, v in getattr(model, "extra", {}).items()}}
+    first = np.asarray(arrays.get("initial_probs", next(iter(arrays.values()))))
+    info = getattr(model, "info", None)
+    meta = {"dtype": str(first.dtype), "training": None if info is None else info.summary(), **meta,
+            "preprocessing": model.preprocessing if preprocessing is None else preprocessing,
+            "data": getattr(model, "data_info", None)}
     write_model_file(path, model.kind, arrays, meta)
 
 
 def load(path):
-    """Read a model file written by :func:`save` (or by another learner in the same format).
-
-    Returns:
-        :class:`~posehmm.models.hhmm.HHMM` for kinds ``hhmm-m``/``hhmm-a``,
-        :class:`~posehmm.models.gaussian_hmm.GaussianHMM` for ``hmm``, and the
-        :mod:`posehmm.baselines` class for ``crbm``/``erd``/``gpdm``.
+    """Read a model file of any registered kind (:mod:`posehmm.registry` maps the file's kind to its class).
 
     Raises:
         ModelFileError: corrupt file, unknown format version or kind, or inconsistent arrays.
     """
     kind, arrays, meta = read_model_file(path)
-    from ..baselines import METHODS as BASELINES
-
-    if kind in BASELINES:  # CRBM / ERD / GPDM files share this format
-        model = BASELINES[kind].load(path)
-    else:
-        model = _build(path, kind, arrays, meta)
+    try:
+        cls = registry.model_class(kind)
+    except InvalidValueError:
+        raise ModelFileError(f"{path}: unknown model kind {kind!r} (known: {', '.join(registry.kinds())})") from None
+    extra = {k[len("extra."):]: v for k, v in arrays.items() if k.startswith("extra.")}
+    arrays = {k: v for k, v in arrays.items() if not k.startswith("extra.")}
+    try:
+        model = cls.from_file(path, arrays, meta)
+    except ModelFileError:
+        raise
+    except (PosehmmError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: invalid {kind} model ({exc})") from None
+    prep = meta.get("preprocessing")
+    model.preprocessing = prep if isinstance(prep, dict) else None
+    if extra:
+        model.extra = extra
     data = meta.get("data")
     model.data_info = data if isinstance(data, dict) else None
     return model
-
-
-def _build(path, kind: str, arrays: dict, meta: dict):
-    import jax.numpy as jnp
-
-    from ..errors import PosehmmError
-    from ..hmm.params import HMMParams
-    from ..learn.empirical_bayes import EBConfig
-    from .gaussian_hmm import GaussianHMM, HMMConfig
-    from .hhmm import HHMM, FitInfo
-    from .hyper import HHMMHyper
-
-    try:
-        q, d = int(meta["num_states"]), int(meta["emission_dim"])
-    except (KeyError, TypeError, ValueError):
-        raise ModelFileError(f"{path}: metadata lacks num_states/emission_dim") from None
-    extra = {k[len("extra."):]: v for k, v in arrays.items() if k.startswith("extra.")}
-    training = meta.get("training")
-    info = None
-    if isinstance(training, dict):
-        info = FitInfo(str(training.get("method", kind)), np.asarray(training.get("objective_trace", []), np.float64),
-                       int(training.get("iterations", 0)), bool(training.get("converged", False)),
-                       float(training.get("seconds", 0.0)), None)
-    config = meta.get("config") or {}
-    if not isinstance(config, dict):
-        raise ModelFileError(f"{path}: config must be a JSON object")
-    try:
-        if kind in HHMM_KINDS:
-            known = set(EBConfig.__dataclass_fields__)
-            cfg = {k: v for k, v in config.items() if k in known}
-            tied = "tied_means" in arrays
-            cfg["tie_means"] = tied
-            _require(path, arrays, _HYPER_ARRAYS + (("tied_means",) if tied else ()), q, d)
-            hyper = HHMMHyper(*(jnp.asarray(arrays[name]) for name in _HYPER_ARRAYS))
-            return HHMM.from_hyper(hyper, kind=kind, tied_means=arrays.get("tied_means"), info=info,
-                                   preprocessing=meta.get("preprocessing"), extra=extra, **cfg)
-        if kind == "hmm":
-            known = set(HMMConfig.__dataclass_fields__)
-            cfg = {k: v for k, v in config.items() if k in known}
-            _require(path, arrays, _HMM_ARRAYS, q, d)
-            params = HMMParams(*(jnp.asarray(arrays[name]) for name in _HMM_ARRAYS))
-            return GaussianHMM.from_params(params, info=info, preprocessing=meta.get("preprocessing"), extra=extra, **cfg)
-    except ModelFileError:
-        raise
-    except (PosehmmError, TypeError) as exc:
-        raise ModelFileError(f"{path}: invalid model ({exc})") from None
-    raise ModelFileError(f"{path}: unknown model kind {kind!r} (known: {', '.join(HHMM_KINDS + ('hmm', 'crbm', 'erd', 'gpdm'))})")

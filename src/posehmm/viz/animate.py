@@ -8,14 +8,12 @@ panels, each centred on its own sequence), Y up as in CMU and BVH files.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .._files import default_file_mode
+from .._files import atomic_path
 from ..errors import InvalidValueError, ShapeError
 
 __all__ = ["FORMATS", "animate_positions", "animate_motions", "motion_positions", "check_output_path"]
@@ -167,11 +165,7 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
     def name(i):
         return None if titles is None else str(titles[i])
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
-    os.close(tmp_fd)
-    os.chmod(tmp, default_file_mode())
-    try:
+    with atomic_path(out) as tmp:
         if ext == ".png":
             k = max(1, min(int(key_frames), num_t))
             frames = np.unique(np.linspace(0, num_t - 1, k).round().astype(int))
@@ -201,13 +195,6 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
                     for i, a in enumerate(artists):
                         show(a, i, t)
                     writer.grab_frame()
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
     return out
 
 

@@ -23,9 +23,9 @@ import jax.numpy as jnp
 from jax import lax
 from jax.scipy.special import digamma, gammaln, ndtri
 
-from ..hmm.params import HMMParams
+from ..params import HMMParams
 from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
-from .hyper import HHMMHyper, SequenceParams
+from ..params import HHMMHyper, SequenceParams
 
 __all__ = [
     "GeneratorParams",
@@ -84,7 +84,7 @@ class GeneratedBatch(NamedTuple):
 
 
 def to_unconstrained(hyper: HHMMHyper) -> GeneratorParams:
-    """:class:`GeneratorParams` of an :class:`~posehmm.models.hyper.HHMMHyper`.
+    """:class:`GeneratorParams` of an :class:`~posehmm.params.HHMMHyper`.
 
     Zero entries of :math:`\\pi` become the most negative finite logit of the dtype's
     ``tiny`` (``log(tiny)``), so the logits stay finite.
@@ -102,7 +102,7 @@ def to_unconstrained(hyper: HHMMHyper) -> GeneratorParams:
 
 
 def to_hyper(gen: GeneratorParams) -> HHMMHyper:
-    """The :class:`~posehmm.models.hyper.HHMMHyper` that ``gen`` parameterises."""
+    """The :class:`~posehmm.params.HHMMHyper` that ``gen`` parameterises."""
     return HHMMHyper(
         initial_probs=jax.nn.softmax(gen.initial_logits),
         log_sigma=gen.log_sigma,
@@ -216,7 +216,7 @@ def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int,
     """Synthesis from an HHMM (method.md §1.3): a fresh :math:`\\theta_n` per sequence.
 
     Returns:
-        ``(theta, states, x)``: :class:`~posehmm.models.hyper.SequenceParams` with leading axis
+        ``(theta, states, x)``: :class:`~posehmm.params.SequenceParams` with leading axis
         ``N``, ``(N, T)`` int32 states and ``(N, T, D)`` frames.
     """
     from ..errors import InvalidValueError

@@ -1,0 +1,82 @@
+"""``posehmm reproduce``: the paper's experiments (Tables 1 and 3, Fig. 1) on a data directory."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    rp = sub.add_parser("reproduce", help="run the paper's experiments (Tables 1 and 3, Fig. 1) on a data directory",
+                        description="Fit HMM, HHMM-M, HHMM-A (and baselines) for every action found in DIR, "
+                                    "evaluate them and write tables (Markdown, CSV), figures, an animation per "
+                                    "action and results.json.")
+    rp.add_argument("--data-dir", required=True, metavar="DIR", help="motion-capture root (e.g. ../shared/data)")
+    rp.add_argument("--out", required=True, metavar="RESULTS", help="output directory")
+    rp.add_argument("--quick", action="store_true", help="one seed, Q in {5, 10}, few adversarial epochs (~minutes)")
+    rp.add_argument("--actions", nargs="+", help="subset of actions (walking running boxing jumping_jacks)")
+    rp.add_argument("--methods", nargs="+", help="model kinds (default hmm hhmm-m hhmm-a; also crbm erd gpdm; aliases ml, adversarial)")
+    rp.add_argument("--states", nargs="+", type=int, help="Q values of the sweep (Fig. 1)")
+    rp.add_argument("--table-states", type=int, help="Q used for the tables (default 10)")
+    rp.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2; --quick: 0)")
+    rp.add_argument("--epochs", type=int, help="adversarial epochs per HHMM-A fit")
+    rp.add_argument("--baseline-seeds", type=int, metavar="N",
+                    help="run the baselines (crbm erd gpdm) on the first N seeds (default 1)")
+    rp.add_argument("--baseline-option", action="append", default=[], metavar="METHOD.NAME=VALUE",
+                    help="constructor argument of a baseline, e.g. erd.num_steps=500 (repeatable)")
+    rp.add_argument("--no-animation", action="store_true", help="skip the GIFs of generated motion")
+    rp.set_defaults(func=run_reproduce, x64=True)
+
+
+def _baseline_options(items: list[str]) -> dict:
+    """``["erd.num_steps=500", ...]`` -> ``{"erd": {"num_steps": 500}}`` (values parsed as JSON when they can be)."""
+    import json
+
+    from ..errors import InvalidValueError
+
+    out: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        method, dot, name = key.partition(".")
+        if not sep or not dot or not method or not name:
+            raise InvalidValueError(f"--baseline-option {item!r}: expected METHOD.NAME=VALUE, e.g. erd.num_steps=500")
+        try:
+            parsed = json.loads(value)
+        except ValueError:
+            parsed = value
+        out.setdefault(method, {})[name] = parsed
+    return out
+
+
+def run_reproduce(args) -> int:
+    import sys
+    from dataclasses import replace
+
+    from ..experiments.reproduce import ReproduceConfig, reproduce
+
+    cfg = ReproduceConfig.quick() if args.quick else ReproduceConfig()
+    changes = {}
+    if args.actions:
+        changes["actions"] = tuple(args.actions)
+    if args.methods:
+        from .. import registry
+
+        methods = tuple(registry.canonical(m) for m in args.methods)   # aliases (ml, adversarial) accepted
+        changes["methods"] = methods
+        changes["sweep_methods"] = tuple(m for m in cfg.sweep_methods if m in methods)
+    if args.states:
+        changes["states"] = tuple(args.states)
+    if args.table_states is not None:
+        changes["table_states"] = args.table_states
+    if args.seeds:
+        changes["seeds"] = tuple(args.seeds)
+    if args.epochs is not None:
+        changes["adversarial_epochs"] = args.epochs
+    if args.no_animation:
+        changes["animate"] = False
+    if args.baseline_seeds is not None:
+        changes["baseline_seeds"] = args.baseline_seeds
+    if args.baseline_option:
+        changes["baseline_options"] = _baseline_options(args.baseline_option)
+    cfg = replace(cfg, **changes)
+    cfg.validate()
+    results = reproduce(args.data_dir, args.out, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
+    print(f"wrote {args.out}/tables.md, results.json, CSVs and figures in {results['seconds']:.0f} s")
+    return 0
