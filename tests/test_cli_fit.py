@@ -33,7 +33,7 @@ def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root, walking_f
     summary = json.loads(out)
     assert summary["method"] == "hhmm-m" and summary["states"] == 5 and summary["num_sequences"] == 10
     assert np.isfinite(summary["objective"]) and summary["iterations"] >= 1 and summary["seconds"] > 0
-    assert "fit ml Q=5" in err                                              # progress on stderr
+    assert "fit hhmm-m Q=5" in err                                              # progress on stderr
 
     # (scoring the training files reuses the compiled MAP-EM of the fit: same batch shape)
     rc, out, err = run(capsys, "score", "--model", model, *files, "--json")

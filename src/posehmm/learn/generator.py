@@ -23,9 +23,8 @@ import jax.numpy as jnp
 from jax import lax
 from jax.scipy.special import digamma, gammaln, ndtri
 
-from ..params import HMMParams
 from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
-from ..params import HHMMHyper, SequenceParams
+from ..params import HHMMHyper, HMMParams, SequenceParams
 
 __all__ = [
     "GeneratorParams",

@@ -27,8 +27,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ..params import HMMParams
-from ..params import HHMMHyper, SequenceParams
+from ..params import HHMMHyper, HMMParams, SequenceParams
 from ..priors import dirichlet, gaussian
 from .em import SufficientStats, e_step
 

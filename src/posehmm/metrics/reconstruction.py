@@ -175,7 +175,7 @@ def pcc_per_channel(true, pred, hidden) -> np.ndarray:
 
     Raises:
         ShapeError, InvalidValueError: wrong ranks or shapes, no hidden entry, NaN/inf on a
-        hidden entry.
+            hidden entry.
 
     Examples:
         >>> import numpy as np
@@ -225,7 +225,7 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
 
     Raises:
         ShapeError, InvalidValueError: an empty list, a bad triple (the message names
-        ``sequences[i].true`` / ``.pred`` / ``.hidden``), an unknown ``constant_prediction``.
+            ``sequences[i].true`` / ``.pred`` / ``.hidden``), an unknown ``constant_prediction``.
     """
     if constant_prediction not in ("zero", "exclude"):
         raise InvalidValueError(f"constant_prediction must be 'zero' or 'exclude', got {constant_prediction!r}")

@@ -246,7 +246,7 @@ def largest_ssim(generated, reference=None, data_range: float | None = None, *,
 
     Raises:
         ShapeError, InvalidValueError: too few sequences, channel counts that differ, NaN/inf,
-        images smaller than 3 x 3, a non-positive ``data_range``.
+            images smaller than 3 x 3, a non-positive ``data_range``.
     """
     win = _check_win(win_size)
     gen = _sequences("generated", generated, layout, min_count=1 if reference is not None else 2)

@@ -77,13 +77,15 @@ class Samples(NamedTuple):
     """Generated sequences.
 
     Attributes:
-        x: ``(N, T, D)`` frames. states: ``(N, T)`` int32 hidden states (NumPy arrays).
-        theta: the per-sequence :class:`SequenceParams` they were drawn with (``(N, Q, Q)``, ``(N, Q, D)``).
+        x: ``(N, T, D)`` frames. states: ``(N, T)`` int32 hidden states (NumPy arrays; None for
+            models without discrete states, the baselines).
+        theta: the per-sequence :class:`SequenceParams` they were drawn with (``(N, Q, Q)``,
+            ``(N, Q, D)``; None for the baselines).
     """
 
     x: jax.Array
-    states: jax.Array
-    theta: SequenceParams
+    states: jax.Array | None
+    theta: SequenceParams | None
 
 
 def _make_score(ll, lengths) -> Score:

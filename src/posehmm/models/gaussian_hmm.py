@@ -23,11 +23,10 @@ import numpy as np
 
 from .._random import as_key
 from ..errors import InvalidValueError
-from ..params import HMMParams
+from ..params import HHMMHyper, HMMParams, SequenceParams
 from ..learn.em import fit_em
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
-from ..params import HHMMHyper, SequenceParams
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
 from .hhmm import _batch_impute, _check_sample_args, _prepare, batch_log_likelihood, sample_sequences
@@ -141,7 +140,7 @@ class GaussianHMM(MotionModel):
         if c.max_iter == 0:
             params, trace, conv = init, np.zeros(0), False
         else:
-            with iteration_bar("HMM", callback, progress) as cb:
+            with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress) as cb:
                 params, info = fit_em(init, x, mask, num_iters=c.max_iter, tol=c.tol, min_variance=c.min_variance,
                                       callback=cb)
             trace, conv = info.log_likelihoods, info.converged

@@ -18,8 +18,8 @@ Examples:
 
 from __future__ import annotations
 
-from functools import partial
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -29,12 +29,11 @@ import numpy as np
 from .._random import as_key, host_rng
 from ..errors import InvalidValueError, ShapeError
 from ..hmm.inference import posteriors_kernel
-from ..params import HMMParams
+from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..hmm.sample import sample_kernel
 from ..hmm.batch import check_sequences, prepare_batch, prepare_observed
 from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
 from ..learn.map_em import map_em
-from ..params import HHMMHyper, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
 
@@ -297,7 +296,7 @@ class HHMM(MotionModel):
             callback: ``callback(iteration, objective)`` after every outer iteration.
             progress: show a progress bar of the outer iterations on stderr.
         """
-        with iteration_bar("HHMM-M", callback, progress) as cb:
+        with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
         self.train_theta = theta
@@ -391,6 +390,8 @@ class HHMM(MotionModel):
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """Generate (method.md §1.3): :math:`\\theta_n \\sim P(\\theta\\mid\\hat\\alpha)` per sequence, then states, then frames.
+
+        ``key`` is a JAX PRNG key or an int seed (``PRNGKey(seed)``).
 
         Returns:
             :class:`Samples` with NumPy arrays ``x (N, T, D)``, ``states (N, T)`` and ``theta``.

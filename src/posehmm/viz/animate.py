@@ -242,12 +242,12 @@ def animate_motions(motions, out, *, skeletons=None, fps: float = 30.0, max_fram
     """Animate :class:`~posehmm.data.motion.Motion` values by forward kinematics.
 
     Each motion is subsampled by the integer factor ``round(frame_rate / fps)`` (no
-    upsampling), so the output plays in real time at about ``fps``.
+    upsampling), so the output plays in real time at about ``fps``. The other arguments are as
+    in :func:`animate_positions`.
 
     Args:
         motions: one Motion or a list.
         skeletons: optional skeleton per motion (default each motion's own).
-        Other arguments as in :func:`animate_positions`.
     """
     from ..data.motion import Motion
 
