@@ -3,6 +3,10 @@
 Layers, bottom to top (docs/architecture.md): foundation -> params -> engine (hmm) -> priors ->
 learn -> models -> baselines -> data -> datasets -> metrics -> viz -> experiments -> cli. A module
 may import its own layer or any below it, module-level and function-level imports alike.
+
+The one dependency by name is the model registry's table of built-in kinds (``"module:Class"``
+strings imported on first use, the plugin mechanism that keeps the registry at the bottom); the
+test checks that every such target exists and serves its kind.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ def _imports(path: Path, module: str | None = None) -> list[tuple[int, str]]:
                 mod = node.module or ""
             if mod.split(".")[0] != "posehmm":
                 continue
-            if node.module is None:            # from .. import registry
+            if node.module is None or mod == "posehmm":    # from .. import registry / from posehmm import cli
                 out += [(node.lineno, f"{mod}.{a.name}") for a in node.names]
             else:
                 out.append((node.lineno, mod))
@@ -91,24 +95,34 @@ def test_imports_point_down():
 
 
 def test_no_import_cycle_between_units():
-    edges = {}
+    edges: dict[str, set[str]] = {}
     for path in MODULES:
-        src = _unit(".".join(path.relative_to(SRC.parent).with_suffix("").parts))
+        src = _unit(_module_name(path))
         for _, target in _imports(path):
             if _unit(target) != src:
                 edges.setdefault(src, set()).add(_unit(target))
-    for a, targets in edges.items():
-        for b in targets:
-            assert a not in edges.get(b, set()), f"{a} and {b} import each other"
+
+    def reach(start: str) -> set[str]:
+        seen, todo = set(), [start]
+        while todo:
+            for nxt in edges.get(todo.pop(), ()):
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return seen
+
+    cycles = sorted(u for u in edges if u in reach(u))
+    assert not cycles, f"units on an import cycle: {cycles}"
 
 
 def test_the_layer_check_sees_function_level_and_relative_imports(tmp_path):
     """The checker itself finds relative, nested and package-level imports."""
     f = tmp_path / "fake.py"
-    f.write_text("from ..params import HMMParams\n\ndef g():\n    from ..models import hhmm\n    from .. import cli\n")
-    found = [t for _, t in _imports(f, "posehmm.learn.fake")]
-    assert found == ["posehmm.params", "posehmm.models", "posehmm.cli"]
-    assert [RANK[_unit(t)] > RANK["learn"] for t in found] == [False, True, True]
+    f.write_text("from ..params import HMMParams\n\ndef g():\n    from ..models import hhmm\n    from .. import cli\n"
+                 "    from posehmm import viz\n    import posehmm.experiments\n")
+    found = sorted(t for _, t in _imports(f, "posehmm.learn.fake"))
+    assert found == ["posehmm.cli", "posehmm.experiments", "posehmm.models", "posehmm.params", "posehmm.viz"]
+    assert [RANK[_unit(t)] > RANK["learn"] for t in found] == [True, True, True, False, True]
 
 
 @pytest.mark.parametrize("kind", registry.kinds())

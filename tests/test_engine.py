@@ -228,7 +228,7 @@ def test_mixed_dtype_model_computes_in_the_dtype_of_the_means():
     the engine computes in float32, as documented, and agrees with the same model in float64. The
     entry points are those whose recursions carry pi or A (the batch smoother and Viterbi cast them
     on their own); shapes are shared with the tests above, so the float64 references compile once."""
-    from posehmm.gradients import loglik_grad
+    from posehmm.hmm.gradients import loglik_grad
     from posehmm.learn.em import em_step
 
     p64 = _params(3, 3, 2)
@@ -483,7 +483,7 @@ def test_em_step_and_gradient_hold_no_second_copy_of_the_data():
     the statistics made it three. (N, T, Q) messages are small here: Q = 2 << D = 64."""
     from functools import partial
 
-    from posehmm.gradients import loglik_grad
+    from posehmm.hmm.gradients import loglik_grad
     from posehmm.learn.em import em_step
 
     dtype = jnp.float64
@@ -560,7 +560,7 @@ def test_derivatives_through_batch_rules():
     jvp = <grad, v>, a symmetric Hessian whose column matches differences of the gradient."""
     from functools import partial
 
-    from posehmm.gradients import loglik_grad
+    from posehmm.hmm.gradients import loglik_grad
 
     params, x, mask = _ragged_batch(5, False)
     q, d = params.means.shape
@@ -604,7 +604,7 @@ def test_large_batches_in_blocks_equal_per_sequence(monkeypatch):
     temporary). With the block size shrunk to ~3 sequences, 7 sequences take 3 blocks, the last one
     shifted back over the second: every vmapped kernel and the batch EM step must still equal the
     per-sequence computation. (Shapes unique to this test, so no cached program skips the blocks.)"""
-    from posehmm.gradients import loglik_grad
+    from posehmm.hmm.gradients import loglik_grad
     from posehmm.hmm import kernels
     from posehmm.learn.em import em_step
 

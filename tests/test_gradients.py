@@ -1,4 +1,4 @@
-"""posehmm.gradients: the three gradient methods against each other, finite differences and the
+"""posehmm.hmm.gradients: the three gradient methods against each other, finite differences and the
 literal (truncated) eq. 7 of the supplement. float64, tiny models, shapes reused to keep compiles few."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from posehmm.errors import InvalidValueError, PosehmmError, ShapeError
-from posehmm.gradients import METHODS, logit_grads, loglik_grad, softmax_logit_grad
+from posehmm.hmm.gradients import METHODS, logit_grads, loglik_grad, softmax_logit_grad
 from posehmm.hmm import HMMParams, pad_batch
 from posehmm.hmm.inference import log_likelihood_kernel
 
@@ -237,7 +237,7 @@ def test_batch_loglik_grad_equals_summed_per_sequence(blocks, monkeypatch):
     equals the sum of the per-sequence gradients, for every method; bad batches raise errors that
     name the sequence."""
     from posehmm.errors import InvalidValueError, ShapeError
-    from posehmm.gradients import batch_loglik_grad
+    from posehmm.hmm.gradients import batch_loglik_grad
     from posehmm.hmm import kernels, random_params
 
     q, d, t, n = 3, 4, 13, 5

@@ -1,7 +1,8 @@
 """posehmm: hierarchical Bayesian and adversarial hidden Markov models of human motion.
 
 Importing :mod:`posehmm` is cheap: the JAX-backed subpackages (``posehmm.hmm``,
-``posehmm.gradients``, ...) load on first attribute access.
+``posehmm.models``, ...) load on first attribute access. The layers and what each module owns:
+``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ import importlib
 from ._version import __version__ as __version__
 from .runtime import tune_malloc as tune_malloc
 
-__all__ = ["__version__", "tune_malloc", "hmm", "gradients", "errors", "learn", "models", "data", "metrics"]
+__all__ = ["__version__", "tune_malloc", "hmm", "gradients", "errors", "params", "registry", "learn", "models",
+           "baselines", "data", "metrics"]
 
-_LAZY = {"hmm", "gradients", "errors", "learn", "models", "data", "metrics", "priors", "viz", "datasets"}
+_LAZY = {"hmm", "gradients", "errors", "params", "registry", "learn", "models", "baselines", "data", "metrics",
+         "priors", "viz", "datasets", "experiments"}
 
 
 def __getattr__(name: str):

@@ -182,3 +182,33 @@ def check_batch_mask(name: str, mask) -> np.ndarray:
     if np.any(m[:, 1:] & ~m[:, :-1]):
         raise InvalidValueError(f"{name} must be right-padded: valid frames first, then padding")
     return m
+
+
+def check_hyper(name: str, hyper, emission_dim: int | None = None) -> tuple[int, int]:
+    """Validate an :class:`~posehmm.params.HHMMHyper` (shapes, finite values, ``eta > 0``, ``pi`` a
+    probability vector, ``D == emission_dim`` when given); returns ``(Q, D)``."""
+    means = np.asarray(hyper.prior_means)
+    if means.ndim != 2 or 0 in means.shape:
+        raise ShapeError(f"{name}.prior_means must have shape (Q, D), got {means.shape}")
+    q, d = means.shape
+    if emission_dim is not None and d != emission_dim:
+        raise ShapeError(f"{name} has emission_dim {d} but the sequences have D={emission_dim} channels")
+    for field, shape in (("initial_probs", (q,)), ("log_sigma", (q, d)), ("concentration", (q, q)),
+                         ("prior_log_scale", (q, d))):
+        if np.shape(getattr(hyper, field)) != shape:
+            raise ShapeError(f"{name}.{field} must have shape {shape}, got {np.shape(getattr(hyper, field))}")
+    for field in ("initial_probs", "log_sigma", "concentration", "prior_means", "prior_log_scale"):
+        if not np.all(np.isfinite(np.asarray(getattr(hyper, field)))):
+            raise InvalidValueError(f"{name}.{field} must be finite")
+    check_probability_vector(f"{name}.initial_probs", hyper.initial_probs)
+    if np.any(np.asarray(hyper.concentration) <= 0):
+        raise InvalidValueError(f"{name}.concentration must be > 0")
+    return q, d
+
+
+def check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
+    """``(N, T)`` of a ``sample`` call: positive ints (bools and floats refused)."""
+    for name, v in (("num_sequences", num_sequences), ("num_timesteps", num_timesteps)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InvalidValueError(f"{name} must be a positive int, got {v!r}")
+    return int(num_sequences), int(num_timesteps)

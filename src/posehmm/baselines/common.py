@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import registry
 from .._random import as_key, host_rng
+from .._validate import check_sample_args as check_sample_args
 from .._validate import check_sequences as _check_sequences
 from ..errors import InvalidValueError, ModelFileError, ShapeError
 from ..models.base import MotionModel, Samples
@@ -112,13 +113,6 @@ def check_reconstruct_inputs(x, observed, emission_dim: int) -> tuple[np.ndarray
     if not np.all(np.isfinite(a[o])):
         raise InvalidValueError("x has non-finite values at observed entries; only hidden entries may be NaN")
     return a, o
-
-
-def check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
-    for name, v in (("num_sequences", num_sequences), ("num_timesteps", num_timesteps)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InvalidValueError(f"{name} must be a positive int, got {v!r}")
-    return int(num_sequences), int(num_timesteps)
 
 
 def choose_seed_windows(sequences: list[np.ndarray], length: int, max_windows: int,

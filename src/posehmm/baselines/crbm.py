@@ -266,7 +266,7 @@ class CRBM(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True, *, callback=None) -> "CRBM":
+    def fit(self, sequences, *, callback=None, progress: bool = True) -> "CRBM":
         """CD-k training on all (frame, past) pairs of ``sequences`` (list of ``(T_n, D)``, ``T_n > order``)."""
         from tqdm.auto import tqdm
 

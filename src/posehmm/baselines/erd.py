@@ -292,7 +292,7 @@ class ERD(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True, *, callback=None) -> "ERD":
+    def fit(self, sequences, *, callback=None, progress: bool = True) -> "ERD":
         """Adam on next-frame prediction over random windows of ``sequences`` (list of ``(T_n, D)``)."""
         from tqdm.auto import tqdm
 

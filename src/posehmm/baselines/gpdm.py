@@ -304,7 +304,7 @@ class GPDM(Baseline):
 
     # ------------------------------------------------------------------ learning
 
-    def fit(self, sequences, progress: bool = True, *, callback=None) -> "GPDM":
+    def fit(self, sequences, *, callback=None, progress: bool = True) -> "GPDM":
         """MAP fit on ``sequences`` (list of ``(T_n, D)``), subsampled in time to ``max_frames`` frames."""
         from scipy.optimize import minimize
         from tqdm.auto import tqdm

@@ -26,7 +26,6 @@ def run_sample(args) -> int:
 
     if args.num < 1 or args.frames < 1:
         raise InvalidValueError(f"--num and --frames must be >= 1, got {args.num}, {args.frames}")
-    import jax
     import numpy as np
 
     from .._files import atomic_savez, atomic_write_text
@@ -53,7 +52,7 @@ def run_sample(args) -> int:
         raise InvalidValueError(f"--out {out} exists and is not an empty directory; choose a new one "
                                 "(sample never overwrites files)")
     out.mkdir(parents=True, exist_ok=True)
-    samples = model.sample(jax.random.PRNGKey(args.seed), args.num, args.frames)
+    samples = model.sample(args.seed, args.num, args.frames)      # the same draws as model.sample(seed)
     motions = [pipeline.inverse(np.asarray(x), skeleton=skeleton, source=f"sample_{i:03d}")
                for i, x in enumerate(samples.x)]
     arrays = {"x": np.asarray(samples.x), "channels": np.stack([m.channels for m in motions]),

@@ -72,10 +72,19 @@ PAPER = {
              "boxing": {"crbm": 0.4735, "erd": 0.1301, "tsbn": 0.1804, "hhmm-m": 0.2562, "hhmm-a": 0.1087, "training": 0.0657}},
 }
 
-# Table labels: the registry's, plus the rows only the paper has.
-METHOD_LABELS = {**{k: registry.info(k).label for k in registry.kinds()}, "tsbn": "TSBN", "training": "Training"}
+# Labels of the rows only the paper has; every model kind's label comes from the registry.
+PAPER_LABELS = {"tsbn": "TSBN", "training": "Training"}
 HIDE_PARTS = ("left_leg", "right_arm")
-BASELINES = tuple(k for k in registry.kinds() if not registry.info(k).uses_states)
+
+
+def label(method: str) -> str:
+    """The table label of a model kind (the registry's) or of a paper-only row."""
+    return PAPER_LABELS.get(method) or registry.info(method).label
+
+
+def baseline_kinds() -> tuple[str, ...]:
+    """The registered kinds without a number of states (the comparison baselines)."""
+    return tuple(k for k in registry.kinds() if not registry.info(k).uses_states)
 # Column order of the tables: ours first, then every method the paper reports for that metric.
 PAPER_ORDER = ("hmm", "gpdm", "erd", "tsbn", "crbm", "hhmm-m", "hhmm-a", "training")
 
@@ -101,8 +110,9 @@ class ReproduceConfig:
 
     def validate(self) -> None:
         """Reject bad settings before any data is read or any model is fitted."""
-        for m in self.methods:
-            registry.canonical(m)                   # unknown name -> InvalidValueError listing the kinds
+        # one vocabulary: aliases (ml, adversarial) become the canonical kinds; unknown names raise
+        self.methods = tuple(registry.canonical(m) for m in self.methods)
+        self.sweep_methods = tuple(registry.canonical(m) for m in self.sweep_methods)
         if not self.methods:
             raise InvalidValueError("no methods to run")
         for q in (*self.states, self.table_states):
@@ -113,8 +123,8 @@ class ReproduceConfig:
         if self.baseline_seeds < 1:
             raise InvalidValueError(f"baseline_seeds must be >= 1, got {self.baseline_seeds}")
         for m, opts in self.baseline_options.items():
-            if m not in BASELINES:
-                raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(BASELINES)}")
+            if m not in baseline_kinds():
+                raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(baseline_kinds())}")
             if not isinstance(opts, dict):
                 raise InvalidValueError(f"baseline_options[{m!r}] must be a dict of constructor arguments")
             import inspect
@@ -292,15 +302,15 @@ def build_tables(results: dict) -> dict[str, list[list[str]]]:
     methods = list(results["config"]["methods"])
     for metric in ("pcc", "mse"):
         paper = _paper_methods(metric, actions)
-        head = ["action"] + [f"{METHOD_LABELS.get(m, m)} (ours)" for m in methods] + \
-               [f"{METHOD_LABELS.get(m, m)} (paper)" for m in paper]
+        head = ["action"] + [f"{label(m)} (ours)" for m in methods] + \
+               [f"{label(m)} (paper)" for m in paper]
         rows = [head]
         for a in actions:
             res = results["actions"][a]["table"]
             row = [a] + [_fmt(*res[m][metric]) if m in res else "–" for m in methods]
             rows.append(row + [_paper_cell(metric, a, m) for m in paper])
         tables[f"table1_{metric}"] = rows
-    head = ["action", "test windows"] + [f"{METHOD_LABELS.get(m, m)} PCC / MSE" for m in methods]
+    head = ["action", "test windows"] + [f"{label(m)} PCC / MSE" for m in methods]
     rows = [head]
     for a in actions:
         act = results["actions"][a]
@@ -316,8 +326,8 @@ def build_tables(results: dict) -> dict[str, list[list[str]]]:
     if len(rows) > 1:
         tables["table1_subjects"] = rows
     paper = _paper_methods("ssim", actions)
-    head = ["action"] + [f"{METHOD_LABELS.get(m, m)} (ours)" for m in methods] + ["Training (ours)"] + \
-           [f"{METHOD_LABELS.get(m, m)} (paper)" for m in paper if m != "training"] + ["Training (paper)"]
+    head = ["action"] + [f"{label(m)} (ours)" for m in methods] + ["Training (ours)"] + \
+           [f"{label(m)} (paper)" for m in paper if m != "training"] + ["Training (paper)"]
     rows = [head]
     for a in actions:
         res = results["actions"][a]["table"]
@@ -394,7 +404,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
         q_values = sorted(set(cfg.states) | {table_q})
         animated = next((m for m in ("hhmm-a", "hhmm-m", "hmm") if m in cfg.methods), cfg.methods[-1])
         for method in cfg.methods:
-            is_baseline = method in BASELINES
+            is_baseline = method in baseline_kinds()
             qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
             table_seeds = cfg.seeds[:cfg.baseline_seeds] if is_baseline else cfg.seeds
             for q in qs:
@@ -436,7 +446,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
         if anim is not None:
             try:
                 _animate(out / f"generated_{a}.gif", pipeline, anim[1], skeleton,
-                         [f"{a}: {METHOD_LABELS[anim[0]]} sample {i + 1}" for i in range(len(anim[1]))])
+                         [f"{a}: {label(anim[0])} sample {i + 1}" for i in range(len(anim[1]))])
                 act["animation"] = f"generated_{a}.gif"
             except Exception as exc:  # noqa: BLE001 - an animation failure must not lose the numbers
                 act["animation_error"] = f"{type(exc).__name__}: {exc}"
@@ -499,7 +509,7 @@ def _figure(path: Path, action: str, act: dict) -> None:
         qs = [int(q) for q in curve]
         if len(qs) < 2:
             continue
-        lab = METHOD_LABELS.get(method, method)
+        lab = label(method)
         axes[0].plot(qs, [curve[q]["pcc"] for q in curve], marker="o", label=lab)
         axes[1].plot(qs, [curve[q]["mse"] for q in curve], marker="o", label=lab)
         axes[2].plot(qs, [curve[q]["log_likelihood"] for q in curve], marker="o", label=lab)

@@ -108,6 +108,7 @@ moments_kernel = vmap_specialised(_moments_plain, _blocked(_moments_plain))
 
 
 def emission_kernel(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
+    """:func:`emission_log_likelihoods` without checks or jit: ``(T, Q)`` in the dtype of the means."""
     dtype = jnp.result_type(params.means)
     return _emission_vmappable(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
 

@@ -81,12 +81,14 @@ def _forward(params: HMMParams, ll, m, initial_predicted):
 
 
 def forward_filter_kernel(params, x, mask, observed, initial_predicted):
+    """:func:`forward_filter` without checks or jit (``mask``, ``observed``, ``initial_predicted`` may be None)."""
     ll, m = _emissions(params, x, mask, observed)
     phis, alphas, log_c, phi_last = _forward(params, ll, m, initial_predicted)
     return Filtered(jnp.sum(log_c), phis, alphas, log_c, phi_last)
 
 
 def log_likelihood_kernel(params, x, mask, observed):
+    """:func:`log_likelihood` without checks or jit: scalar :math:`\\log P(x_{1:T})`."""
     return forward_filter_kernel(params, x, mask, observed, None).log_likelihood
 
 
@@ -106,6 +108,7 @@ def batch_smooth_summed_kernel(params: HMMParams, x, mask):
 
 
 def posteriors_kernel(params, x, mask, observed):
+    """:func:`posteriors` without checks or jit: a :class:`Posterior`."""
     ll, m = _emissions(params, x, mask, observed)
     alphas, log_c, gamma, _, counts = _smooth(params, ll, m)
     return Posterior(jnp.sum(log_c), gamma, jnp.asarray(params.transition_matrix, ll.dtype) * counts, alphas, log_c)

@@ -1,4 +1,12 @@
-"""Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
+"""The engine's kernels on arrays: unjitted, unchecked, one sequence each (``jax.vmap`` for batches).
+
+Public: :func:`forward_kernel` ``(A, phi_1, log_lik, mask)``, :func:`smoother_kernel`
+``(A, pi, log_lik, mask)``, :func:`viterbi_kernel` ``(log A, log pi, log_lik, mask)`` and
+:func:`batch_smoother_summed` (a batch under one model, transition counts summed); ``log_lik`` is
+``(T, Q)``, ``mask`` ``(T,)`` right-padded. They check nothing: the checked entry points are in
+:mod:`posehmm.hmm.inference` and :mod:`posehmm.hmm.viterbi`.
+
+Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
 
 Each recursion below is written for one sequence (``(T, Q)`` arrays); that code is what ``jit``
 runs unbatched and what every derivative differentiates. Under ``jax.vmap`` a plain per-sequence

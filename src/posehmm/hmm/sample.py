@@ -30,6 +30,7 @@ def inverse_cdf_draw(table, u):
 
 @partial(jax.jit, static_argnames="num_timesteps")
 def sample_kernel(key, params: HMMParams, num_timesteps: int):
+    """:func:`sample` without checks (jitted, ``num_timesteps`` static): ``(states (T,), x (T, D))``."""
     # States by inverse CDF on one uniform draw made before the scan: a random-number call inside
     # the loop body costs compile time (0.96 -> 0.75 s per shape, measured) and ~3x the run time.
     ku, kx = jax.random.split(key)

@@ -48,7 +48,7 @@ import numpy as np
 import optax
 
 from .._files import atomic_savez
-from .._validate import check_batch_mask, check_sequences
+from .._validate import check_batch_mask, check_hyper, check_sequences
 from ..errors import InvalidValueError, ModelFileError, ShapeError
 from ..hmm.batch import pad_batch
 from ..hmm.gradients import softmax_logit_grad
@@ -516,28 +516,6 @@ def _as_batch(sequences, mask, dtype):
     return np.ascontiguousarray(x, dtype=dtype), m
 
 
-def _check_hyper(hyper: HHMMHyper, d: int) -> None:
-    q = np.shape(hyper.prior_means)[0] if np.ndim(hyper.prior_means) == 2 else None
-    if q is None:
-        raise ShapeError(f"init_hyper.prior_means must be (Q, D), got shape {np.shape(hyper.prior_means)}")
-    if np.shape(hyper.prior_means)[1] != d:
-        raise ShapeError(f"init_hyper has emission_dim {np.shape(hyper.prior_means)[1]} but the sequences "
-                         f"have D={d} channels")
-    expect = {"initial_probs": (q,), "log_sigma": (q, d), "concentration": (q, q),
-              "prior_log_scale": (q, d)}
-    for name, shape in expect.items():
-        if np.shape(getattr(hyper, name)) != shape:
-            raise ShapeError(f"init_hyper.{name} must have shape {shape}, got {np.shape(getattr(hyper, name))}")
-    for name in HHMMHyper._fields:
-        if not np.all(np.isfinite(np.asarray(getattr(hyper, name)))):
-            raise InvalidValueError(f"init_hyper.{name} must be finite")
-    if np.any(np.asarray(hyper.concentration) <= 0):
-        raise InvalidValueError("init_hyper.concentration must be > 0")
-    pi = np.asarray(hyper.initial_probs)
-    if np.any(pi < 0) or abs(float(pi.sum()) - 1.0) > 1e-4:
-        raise InvalidValueError(f"init_hyper.initial_probs must be a probability vector, got {pi}")
-
-
 def init_discriminator(key: jax.Array, gen: GeneratorParams, x, mask, cfg: AdversarialConfig, *, seed: int):
     """The initial discriminator for real batch ``(x (N, T, D), mask (N, T))``: the HMM pair of
     :func:`~posehmm.learn.discriminator.init_hmm_pair` (its :math:`\\phi^-` fitted to ``N``
@@ -559,18 +537,14 @@ def _fingerprint(x, m) -> str:
     return h.hexdigest()
 
 
-def _atomic_savez(path: Path, arrays: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_savez(path, arrays)
-
-
 def _save_checkpoint(path: Path, state: AdvState, history: dict, meta: dict) -> None:
     leaves = jax.tree_util.tree_leaves(state)
     arrays = {f"leaf_{i:04d}": np.asarray(a) for i, a in enumerate(leaves)}
     for k, v in history.items():
         arrays[f"history_{k}"] = np.asarray(v)
     arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
-    _atomic_savez(path, arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_savez(path, arrays)
 
 
 def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvState, dict, int]:
@@ -704,7 +678,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
             raise InvalidValueError("fit_adversarial: give init_hyper or num_states >= 1")
         else:
             init_hyper = _init_from_hhmm_m(x, m, int(num_states), seed, dtype)
-    _check_hyper(init_hyper, d)
+    check_hyper("init_hyper", init_hyper, d)
     gen = to_unconstrained(jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), init_hyper))
 
     b = min(cfg.batch_size, n)

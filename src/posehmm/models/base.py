@@ -120,8 +120,11 @@ class MotionModel:
 
     def score(self, sequences, **options) -> Score:
         """Held-out log-likelihood (:class:`Score`); kinds without a likelihood raise."""
+        from .. import registry
+
+        scorable = [k for k in registry.kinds() if registry.model_class(k).has_likelihood]
         raise InvalidValueError(f"a {self.kind} model defines no likelihood to score; models that do: "
-                                "hmm, hhmm-m, hhmm-a")
+                                f"{', '.join(scorable)}")
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:  # pragma: no cover
         """Generate ``num_sequences`` sequences of ``num_timesteps`` frames (:class:`Samples`)."""

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._random import as_key
+from .._validate import check_sample_args
 from ..errors import InvalidValueError
 from ..params import HHMMHyper, HMMParams, SequenceParams
 from ..learn.em import fit_em
@@ -29,7 +30,7 @@ from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
-from .hhmm import _batch_impute, _check_sample_args, _prepare, batch_log_likelihood, sample_sequences
+from .hhmm import _batch_impute, _prepare, batch_log_likelihood, sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
@@ -172,7 +173,7 @@ class GaussianHMM(MotionModel):
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """``num_sequences`` independent sequences of ``num_timesteps`` frames (NumPy arrays)."""
         self._require_fitted()
-        n, t = _check_sample_args(num_sequences, num_timesteps)
+        n, t = check_sample_args(num_sequences, num_timesteps)
         theta = self._theta_batch(n)
         states, x = sample_sequences(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
         return Samples(x, states, SequenceParams(np.asarray(theta.transition_matrix), np.asarray(theta.means)))

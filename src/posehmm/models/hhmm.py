@@ -27,13 +27,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._random import as_key, host_rng
+from .._validate import check_hyper, check_observed, check_sample_args
 from ..errors import InvalidValueError, ShapeError
-from ..hmm.inference import posteriors_kernel
-from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
-from ..hmm.sample import sample_kernel
 from ..hmm.batch import check_sequences, prepare_batch, prepare_observed
+from ..hmm.inference import posteriors_kernel
+from ..hmm.sample import sample_kernel
 from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
 from ..learn.map_em import map_em
+from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
 
@@ -130,8 +131,6 @@ def batch_log_likelihood(hyper: HHMMHyper, theta: SequenceParams, x, mask, obser
 
 def _clean_missing(x, observed, name: str):
     """``x`` with non-finite values allowed (and zeroed) where ``observed`` is False."""
-    from .._validate import check_observed
-
     a = np.array(x, dtype=np.float64)
     if a.ndim != 2:
         raise ShapeError(f"{name} must be a 2-D array (num_timesteps, emission_dim), got shape {a.shape}")
@@ -164,36 +163,15 @@ def _prepare(sequences, observed, emission_dim: int, dtype):
     return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths
 
 
-def _check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
-    n, t = int(num_sequences), int(num_timesteps)
-    if n < 1 or t < 1:
-        raise InvalidValueError(f"num_sequences and num_timesteps must be >= 1, got {n}, {t}")
-    return n, t
-
-
 def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
-    """``hyper`` as JAX arrays of strong dtype (one jit cache entry), with shapes and values checked."""
-    from .._validate import check_probability_vector
-
-    hyper = HHMMHyper(*(jnp.asarray(np.asarray(v)) for v in hyper))   # strong dtypes: one jit cache entry
-    q, d = hyper.num_states, hyper.emission_dim
-    for name, shape in (("initial_probs", (q,)), ("log_sigma", (q, d)), ("concentration", (q, q)),
-                        ("prior_means", (q, d)), ("prior_log_scale", (q, d))):
-        v = np.asarray(getattr(hyper, name))
-        if v.shape != shape:
-            raise ShapeError(f"hyper.{name} must have shape {shape}, got {v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise InvalidValueError(f"hyper.{name} must be finite")
-    check_probability_vector("hyper.initial_probs", hyper.initial_probs)
-    if np.any(np.asarray(hyper.concentration) <= 0):
-        raise InvalidValueError("hyper.concentration must be > 0")
+    """``hyper`` as JAX arrays of strong dtype (one jit cache entry), checked by :func:`~posehmm._validate.check_hyper`."""
+    hyper = HHMMHyper(*(jnp.asarray(np.asarray(v)) for v in hyper))
+    check_hyper("hyper", hyper)
     return hyper
 
 
 @register_kind("hhmm-m")
 class HHMM(MotionModel):
-    hierarchical = True
-
     """Hierarchical Gaussian HMM learned by Algorithm 1 (HHMM-M), in the spirit of hmmlearn.
 
     Args:
@@ -211,6 +189,8 @@ class HHMM(MotionModel):
         preprocessing: the preprocessing pipeline as a JSON-ready dict (or None), stored with the model.
         extra: additional named arrays a learner wants saved with the model.
     """
+
+    hierarchical = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = EBConfig(num_states=num_states, **config)
@@ -397,7 +377,7 @@ class HHMM(MotionModel):
             :class:`Samples` with NumPy arrays ``x (N, T, D)``, ``states (N, T)`` and ``theta``.
         """
         self._require_fitted()
-        num_sequences, num_timesteps = _check_sample_args(num_sequences, num_timesteps)
+        num_sequences, num_timesteps = check_sample_args(num_sequences, num_timesteps)
         k_theta, k_seq = jax.random.split(as_key(key))
         theta = sample_theta(k_theta, self.hyper, num_sequences, self.tied_means)
         states, x = sample_sequences(k_seq, self.hyper.initial_probs, self.hyper.log_sigma, theta, num_timesteps)
@@ -480,6 +460,9 @@ class AdversarialHHMM(HHMM):
         adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs"}
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
         super().__init__(num_states, dtype=dtype, **config)
+        if self.config.tie_means:
+            raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
+                                    "has none (fit an HHMM with tie_means instead)")
         self.discriminator, self.epochs = discriminator, int(epochs)
         self.checkpoint_dir, self.resume = checkpoint_dir, bool(resume)
 
@@ -495,6 +478,11 @@ class AdversarialHHMM(HHMM):
         q, seed = self.config.num_states, self.config.seed
         ckpt = Path(self.checkpoint_dir) / CHECKPOINT_NAME if self.checkpoint_dir is not None else None
         start = None
+        if init is not None:
+            if not isinstance(init, HHMM) or not init.is_fitted or init.tied_means is not None:
+                raise InvalidValueError("init must be a fitted HHMM without tied means (the HHMM-M start)")
+            if init.num_states != q:
+                raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
         if not (self.resume and ckpt is not None and ckpt.exists()):
             if init is None:
                 init = HHMM(num_states=q, dtype=self.dtype,
@@ -511,7 +499,7 @@ class AdversarialHHMM(HHMM):
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,
                                       progress=progress, **self.adversarial_options)
         self.hyper = _checked_hyper(hyper)
-        self.tied_means = init.tied_means if init is not None else None
+        self.tied_means = None
         self.train_theta = None
         self.info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
                             time.perf_counter() - t0, info)

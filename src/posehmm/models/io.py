@@ -183,10 +183,9 @@ def load(path):
         ModelFileError: corrupt file, unknown format version or kind, or inconsistent arrays.
     """
     kind, arrays, meta = read_model_file(path)
-    try:
-        cls = registry.model_class(kind)
-    except InvalidValueError:
-        raise ModelFileError(f"{path}: unknown model kind {kind!r} (known: {', '.join(registry.kinds())})") from None
+    if kind not in registry.kinds():       # files store canonical kinds; aliases are for people
+        raise ModelFileError(f"{path}: unknown model kind {kind!r} (known: {', '.join(registry.kinds())})")
+    cls = registry.model_class(kind)
     extra = {k[len("extra."):]: v for k, v in arrays.items() if k.startswith("extra.")}
     arrays = {k: v for k, v in arrays.items() if not k.startswith("extra.")}
     try:
@@ -194,7 +193,7 @@ def load(path):
     except ModelFileError:
         raise
     except (PosehmmError, TypeError, ValueError) as exc:
-        raise ModelFileError(f"{path}: invalid {kind} model ({exc})") from None
+        raise ModelFileError(f"{path}: invalid model ({exc})") from None
     prep = meta.get("preprocessing")
     model.preprocessing = prep if isinstance(prep, dict) else None
     if extra:
