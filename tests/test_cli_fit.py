@@ -54,10 +54,11 @@ def test_fit_score_sample_on_real_walking(tmp_path, capsys, data_root, walking_f
     from posehmm.data.io import read_motion
 
     back = read_motion(gen / "sample_001.amc", asf=gen / "skeleton.asf")
-    assert back.num_frames == 16 and back.num_channels == 62
+    # AMC has no rate field and is read at 120 fps: the 16 frames at 30 fps are written as 64 at 120.
+    assert back.num_frames == 64 and back.frame_rate == 120 and back.num_channels == 62
     with np.load(gen / "samples.npz", allow_pickle=False) as z:
         names = list(z["channel_names"])
-        np.testing.assert_allclose(back.channels, z["channels"][1][:, [names.index(n) for n in back.channel_names]],
+        np.testing.assert_allclose(back.channels[::4], z["channels"][1][:, [names.index(n) for n in back.channel_names]],
                                    atol=1e-6)
     # A second run into the same folder refuses instead of overwriting the first run's files.
     before = (gen / "samples.npz").read_bytes()
@@ -101,9 +102,7 @@ def test_user_errors_are_one_line(tmp_path, capsys):
     assert rc == 2 and err.startswith("error: ") and "bad.npz" in err
     rc, out, err = run(capsys, "sample", "--model", bad, "--out", tmp_path / "gen")
     assert rc == 2 and err.startswith("error: ")
-    with pytest.raises(SystemExit) as exc:
-        main(["fit", "demo", "--method", "nope", "--out", str(tmp_path / "m.npz")])
-    assert exc.value.code == 2
+    assert main(["fit", "demo", "--method", "nope", "--out", str(tmp_path / "m.npz")]) == 2
 
 
 def test_method_dispatch_is_extensible(monkeypatch):

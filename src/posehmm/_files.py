@@ -14,9 +14,7 @@ def default_file_mode() -> int:
     ``tempfile.mkstemp`` creates ``0o600`` files; writers that ``os.replace`` a temporary file
     into place ``chmod`` it to this first, so outputs are not private by accident.
     """
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
+    return 0o666 & ~_umask()
 
 
 def _remove_quietly(path) -> None:
@@ -81,3 +79,35 @@ def atomic_savez(path, arrays: dict):
     import numpy as np
 
     return atomic_write(path, lambda f: np.savez(f, **arrays))
+
+
+@contextmanager
+def atomic_dir(path):
+    """Context manager that yields a fresh temporary folder beside ``path``; on success it becomes
+    ``path`` (an existing ``path`` is replaced only after the new folder is complete), on any error
+    or interrupt it is removed and ``path`` is untouched."""
+    import shutil
+
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())      # mkdtemp makes 0o700 folders
+        yield tmp
+        old = None
+        if p.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".old", dir=parent))
+            os.rmdir(old)
+            os.replace(p, old)
+        os.replace(tmp, p)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -26,7 +26,6 @@ frame (sampled hidden units, visible means), the frame then joins the past.
 from __future__ import annotations
 
 import math
-import sys
 from functools import partial
 from typing import NamedTuple
 
@@ -35,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
 from ..registry import register_kind
 from .common import (Baseline, FitInfo, check_sample_args, check_sequences,
@@ -268,8 +268,6 @@ class CRBM(Baseline):
 
     def fit(self, sequences, *, callback=None, progress: bool = True) -> "CRBM":
         """CD-k training on all (frame, past) pairs of ``sequences`` (list of ``(T_n, D)``, ``T_n > order``)."""
-        from tqdm.auto import tqdm
-
         seqs = check_sequences(sequences, min_frames=self.order + 1)
         dtype = float_dtype(seqs[0])
         start = timer()
@@ -290,7 +288,7 @@ class CRBM(Baseline):
         velocity = jax.tree_util.tree_map(jnp.zeros_like, params)
         hyper = [jnp.asarray(v, dtype) for v in (self.learning_rate, self.momentum, self.weight_decay)]
         losses = []
-        bar = tqdm(range(self.num_epochs), desc="crbm", file=sys.stderr, disable=not progress, leave=False)
+        bar = progress_bar(range(self.num_epochs), desc="crbm", unit="epoch", disable=not progress)
         for epoch in bar:
             batches = rng.permutation(cur.shape[0])[:num_batches * batch].reshape(num_batches, batch)
             uniforms = rng.random((num_batches, self.cd_steps, batch, h))

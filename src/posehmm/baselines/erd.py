@@ -20,7 +20,6 @@ shape costs no PRNG compilation); training is one ``eqx.filter_jit`` step define
 from __future__ import annotations
 
 import math
-import sys
 from functools import lru_cache
 
 import equinox as eqx
@@ -30,6 +29,7 @@ import numpy as np
 import optax
 from jax import lax
 
+from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
 from ..registry import register_kind
 from .common import (Baseline, FitInfo, check_reconstruct_inputs, check_sample_args, check_sequences,
@@ -294,8 +294,6 @@ class ERD(Baseline):
 
     def fit(self, sequences, *, callback=None, progress: bool = True) -> "ERD":
         """Adam on next-frame prediction over random windows of ``sequences`` (list of ``(T_n, D)``)."""
-        from tqdm.auto import tqdm
-
         seqs = check_sequences(sequences, min_frames=max(2, self.seed_length))
         dtype = float_dtype(seqs[0])
         start = timer()
@@ -315,7 +313,7 @@ class ERD(Baseline):
         ramp = max(1, self.num_steps // 2)
         chunk = min(_CHUNK, self.num_steps)
         losses = []
-        bar = tqdm(total=self.num_steps, desc="erd", file=sys.stderr, disable=not progress, leave=False)
+        bar = progress_bar(total=self.num_steps, desc="erd", unit="step", disable=not progress)
         for first in range(0, self.num_steps, chunk):
             steps = np.arange(first, first + chunk)
             pick = starts[rng.integers(0, starts.shape[0], size=(chunk, self.batch_size))]

@@ -37,7 +37,6 @@ dynamics :math:`z_{t+1}=\\mu_X(z_t)` from a training latent (optionally adding t
 from __future__ import annotations
 
 import math
-import sys
 from functools import partial
 from typing import NamedTuple
 
@@ -47,6 +46,7 @@ import numpy as np
 from jax import lax
 from jax.scipy.linalg import cho_solve, solve_triangular
 
+from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
 from ..registry import register_kind
 from .common import (Baseline, FitInfo, blas_single_thread, check_reconstruct_inputs, check_sample_args,
@@ -307,8 +307,6 @@ class GPDM(Baseline):
     def fit(self, sequences, *, callback=None, progress: bool = True) -> "GPDM":
         """MAP fit on ``sequences`` (list of ``(T_n, D)``), subsampled in time to ``max_frames`` frames."""
         from scipy.optimize import minimize
-        from tqdm.auto import tqdm
-
         seqs = check_sequences(sequences, min_frames=2)
         dtype = float_dtype(seqs[0])
         start = timer()
@@ -345,7 +343,7 @@ class GPDM(Baseline):
             value, grad = _train_value_and_grad(jnp.asarray(theta, dtype), *args, latent_dim=d)
             return float(value), np.asarray(grad, dtype=np.float64)
 
-        bar = tqdm(total=self.num_iters, desc="gpdm", file=sys.stderr, disable=not progress, leave=False)
+        bar = progress_bar(total=self.num_iters, desc="gpdm", unit="iter", disable=not progress)
 
         def on_step(intermediate_result):
             losses.append(float(intermediate_result.fun))

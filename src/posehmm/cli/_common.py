@@ -63,19 +63,56 @@ def model_sequences(files, asf, pipeline) -> tuple[list[str], list]:
 
 
 def write_json(path: str, obj) -> None:
-    """``obj`` as JSON to the file ``path`` (atomically), or to stdout for ``-``."""
+    """``obj`` as JSON: one line on stdout for ``-``, else an indented file written atomically
+    (the path was checked against the output policy when the command started)."""
     import json
-    import os
     import sys
 
     from .._files import atomic_write_text
-    from ..errors import InvalidValueError
     from ..experiments.protocol import json_safe
 
-    text = json.dumps(json_safe(obj), indent=1, allow_nan=False) + "\n"
     if path == "-":
-        sys.stdout.write(text)
+        sys.stdout.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
         return
-    if os.path.isdir(path):
-        raise InvalidValueError(f"--json {path} is a directory; give a file name")
-    atomic_write_text(path, text)
+    atomic_write_text(path, json.dumps(json_safe(obj), indent=1, allow_nan=False) + "\n")
+
+
+def report(json_out, result: dict, summary: str, details=()) -> None:
+    """A command's result: JSON per ``--json [OUT]`` (on stdout, or a file), and the text ``summary``
+    line (plus ``details`` lines when no JSON was asked for) unless the JSON went to stdout."""
+    if json_out is not None:
+        write_json(json_out, result)
+    if json_out == "-":
+        return
+    print(summary + (f" -> {json_out}" if json_out else ""))
+    if json_out is None:
+        for line in details:
+            print(line)
+
+
+class Stages:
+    """A progress bar on stderr over a command's named steps (reading files, compiling, scoring...),
+    so no step of more than a moment runs silently; ``quiet`` turns it off."""
+
+    def __init__(self, desc: str, names, quiet: bool = False):
+        from .._progress import progress_bar
+
+        self.names = list(names)
+        self.bar = progress_bar(total=len(self.names), desc=desc, unit="steps", disable=quiet,
+                                bar_format="{desc}: {n_fmt}/{total_fmt} {postfix} [{elapsed}]")
+
+    def __enter__(self):
+        return self
+
+    def step(self, name: str) -> None:
+        """Mark the start of step ``name`` (one of ``names``)."""
+        done = self.names.index(name)
+        self.bar.update(done - self.bar.n)
+        self.bar.set_postfix_str(name)
+
+    def __exit__(self, *exc):
+        if exc[0] is None:
+            self.bar.update(len(self.names) - self.bar.n)
+            self.bar.set_postfix_str("done")
+        self.bar.close()
+        return False

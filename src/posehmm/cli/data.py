@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ._options import add_force, add_json, check_json_output, positive_float
+
 import importlib
 import importlib.util
 
@@ -19,8 +21,10 @@ def register(sub) -> None:
                                description="Summarise an AMC (with its ASF), BVH, CMU exp-map or MHAD marker file.")
     info.add_argument("file", metavar="FILE", help="motion file (.amc, .bvh, exp-map .txt, MHAD .txt)")
     info.add_argument("--asf", metavar="ASF", help="skeleton for an AMC file (default: NN.asf beside NN_MM.amc)")
-    info.add_argument("--frame-rate", type=float, metavar="FPS", help="override the file's frame rate")
-    info.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    info.add_argument("--fps", "--frame-rate", dest="fps", type=positive_float, metavar="FPS",
+                      help="override the file's frame rate (--frame-rate is an old spelling)")
+    add_json(info, "the summary (default: text)")
+    add_force(info)
     info.set_defaults(func=run_info)
 
     for name in DATA_COMMAND_MODULES:
@@ -54,18 +58,16 @@ def motion_summary(motion) -> dict:
 
 
 def run_info(args) -> int:
-    import json
-
     from ..data.io import read_motion
-    from ..errors import InvalidValueError
+    from ._common import write_json
 
-    if args.frame_rate is not None and not args.frame_rate > 0:
-        raise InvalidValueError(f"--frame-rate must be > 0, got {args.frame_rate}")
-    motion = read_motion(args.file, asf=args.asf, frame_rate=args.frame_rate)
+    check_json_output(args, [args.file, args.asf])
+    motion = read_motion(args.file, asf=args.asf, frame_rate=args.fps)
     info = motion_summary(motion)
-    if args.json:
-        print(json.dumps(info))
-        return 0
+    if args.json is not None:
+        write_json(args.json, info)
+        if args.json == "-":
+            return 0
     sk = info["skeleton"]
     print(f"file:        {info['path']}")
     print(f"format:      {info['format']}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ._options import add_quiet
+
 
 def register(data_sub) -> None:
     """Add the ``download`` subcommand to the ``posehmm data`` subparsers."""
@@ -17,7 +19,7 @@ def register(data_sub) -> None:
     p.add_argument("--dest", required=True, metavar="DIR", help="destination folder")
     p.add_argument("--base-url", default=None, metavar="URL",
                    help="site root holding NN/NN.asf and NN/NN_MM.amc (default http://mocap.cs.cmu.edu/subjects)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    add_quiet(p)
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="network timeout in seconds (default 60)")
     p.set_defaults(func=run)
 
@@ -26,7 +28,7 @@ def run(args) -> int:
     from ..data.download import CMU_BASE_URL, download_cmu
 
     paths = download_cmu(args.subjects, args.trials, args.dest, base_url=args.base_url or CMU_BASE_URL,
-                         progress=not args.no_progress, timeout=args.timeout)
+                         progress=not args.quiet, timeout=args.timeout)
     for p in paths:
         print(p)
     return 0

@@ -2,33 +2,31 @@
 
 from __future__ import annotations
 
+from ._options import POLICY, add_force, add_quiet, check_output, int_at_least
+
 
 def register(sub) -> None:
     p = sub.add_parser("demo", help="fit HHMM-M and a plain HMM on embedded synthetic walking; animate samples",
                        description="Fit HHMM-M (Algorithm 1) and a plain Gaussian HMM on synthetic CMU-like "
                                    "walking of three subjects, print their held-out per-frame log-likelihoods "
                                    "on a fourth subject side by side, and write an animation of motion "
-                                   "sampled from the HHMM.")
-    p.add_argument("--states", type=int, default=6, help="number of hidden states Q (default 6)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--frames", type=int, default=60, help="frames per sampled sequence (default 60)")
+                                   "sampled from the HHMM. " + POLICY)
+    p.add_argument("--states", type=int_at_least(2), default=6, help="number of hidden states Q (default 6)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed (default 0)")
+    p.add_argument("--frames", type=int_at_least(2), default=60, help="frames per sampled sequence (default 60)")
     p.add_argument("--out", default="posehmm-demo.gif", help="animation file (.gif, .mp4 or .png; default "
                                                              "posehmm-demo.gif)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
+    add_quiet(p)
+    add_force(p)
     p.set_defaults(func=run, x64=True)
 
 
 def run(args) -> int:
-    from ..errors import InvalidValueError
-
-    if args.states < 1:
-        raise InvalidValueError(f"--states must be >= 1, got {args.states}")
-    if args.frames < 2:
-        raise InvalidValueError(f"--frames must be >= 2, got {args.frames}")
     if not args.no_animation:
-        from ..viz.animate import check_output_path
+        from ..viz.animate import FORMATS
 
-        check_output_path(args.out)
+        check_output("--out", args.out, suffixes=FORMATS, force=args.force)
     import jax
     import numpy as np
 
@@ -44,8 +42,8 @@ def run(args) -> int:
     xs_train, xs_test = pipeline.transform_many(train), pipeline.transform_many(test)
     print(f"posehmm demo: synthetic walking, {len(xs_train)} training clips (subjects 1-3), {len(xs_test)} held-out "
           f"(subject 4); {pipeline.dim} channels at {pipeline.frame_rate:g} fps, Q={args.states}, seed={args.seed}")
-    hhmm = HHMM(num_states=args.states, seed=args.seed).fit(xs_train)
-    hmm = GaussianHMM(num_states=args.states, seed=args.seed).fit(xs_train)
+    hhmm = HHMM(num_states=args.states, seed=args.seed).fit(xs_train, progress=not args.quiet)
+    hmm = GaussianHMM(num_states=args.states, seed=args.seed).fit(xs_train, progress=not args.quiet)
     rows = [("HHMM-M (theta adapted)", hhmm, hhmm.score(xs_train), hhmm.score(xs_test)),
             ("HHMM-M (prior mean)", hhmm, hhmm.score(xs_train, adapt=False), hhmm.score(xs_test, adapt=False)),
             ("plain HMM", hmm, hmm.score(xs_train), hmm.score(xs_test))]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import load_model, model_sequences, write_json
+from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_at_least
 
 PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
 
@@ -10,7 +10,7 @@ PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
 def register(sub) -> None:
     ev = sub.add_parser("evaluate", help="score a fitted model on mocap files (reconstruction, likelihood, synthesis)",
                         description="Evaluate a model file on raw mocap files with the paper's protocols; the "
-                                    "model's stored preprocessing pipeline maps the files to model space.")
+                                    "model's stored preprocessing pipeline maps the files to model space. " + POLICY)
     evs = ev.add_subparsers(dest="evaluation", metavar="EVALUATION", required=True, parser_class=sub._parser_class)
 
     def common(p, files_required=True):
@@ -18,80 +18,98 @@ def register(sub) -> None:
         if files_required:
             p.add_argument("files", nargs="+", metavar="FILES", help="test motion files (.amc, .bvh, exp-map .txt)")
         p.add_argument("--asf", help="ASF skeleton for AMC files (default: NN.asf beside each file)")
-        p.add_argument("--json", required=True, metavar="OUT", help="write the results as JSON to OUT ('-' = stdout)")
+        add_json(p, "the results (default: a text summary)")
+        add_quiet(p)
+        add_force(p)
 
-    r = evs.add_parser("reconstruction", help="hide a body part, impute it, score PCC and MSE")
+    r = evs.add_parser("reconstruction", help="hide a body part, impute it, score PCC and MSE", description=POLICY)
     common(r)
     r.add_argument("--hide", required=True, choices=PARTS, help="body part whose channels are hidden")
-    r.add_argument("--frames", default="first-half", choices=("first-half", "all"),
-                   help="which frames of each test window are hidden (default first-half)")
+    r.add_argument("--hide-frames", "--frames", dest="hide_frames", default="first-half", choices=("first-half", "all"),
+                   help="which frames of each test window are hidden (default first-half; --frames is an old "
+                        "spelling)")
     r.set_defaults(func=run_reconstruction, x64=True)
 
-    lk = evs.add_parser("likelihood", help="per-frame held-out log-likelihood")
+    lk = evs.add_parser("likelihood", help="per-frame held-out log-likelihood", description=POLICY)
     common(lk)
     lk.set_defaults(func=run_likelihood, x64=True)
 
-    sy = evs.add_parser("synthesis", help="generate motion and score its diversity (average largest SSIM, MMD)")
+    sy = evs.add_parser("synthesis", help="generate motion and score its diversity (average largest SSIM, MMD)",
+                        description=POLICY)
     common(sy, files_required=False)
-    sy.add_argument("--num", type=int, default=100, help="number of generated sequences (default 100)")
-    sy.add_argument("--frames", type=int, default=None,
-                    help="frames per generated sequence (default: the pipeline's window, else 60)")
+    sy.add_argument("--num", type=int_at_least(2), default=100, help="number of generated sequences (default 100)")
+    sy.add_argument("--frames", type=int_at_least(7), default=None,
+                    help="frames per generated sequence, >= 7 for SSIM (default: the pipeline's window, else 60)")
     sy.add_argument("--reference", nargs="+", metavar="FILES", help="reference (training) motion files")
-    sy.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sy.add_argument("--seed", type=int_at_least(0), default=0, help="random seed (default 0)")
     sy.set_defaults(func=run_synthesis, x64=True)
+
+
+def _inputs(args) -> list:
+    return [*getattr(args, "files", []), *(getattr(args, "reference", None) or []), args.model, args.asf]
 
 
 def run_reconstruction(args) -> int:
     from ..errors import InvalidValueError
     from ..experiments.protocol import evaluate_reconstruction
+    from ._common import Stages, load_model, model_sequences, report
 
-    model, pipeline = load_model(args.model)
-    groups = pipeline.channel_groups()
-    idx = groups.get(args.hide, [])
-    if not idx:
-        raise InvalidValueError(f"cannot hide {args.hide}: the model's skeleton has no {args.hide} channels "
-                                f"(parts with channels: {', '.join(k for k, v in groups.items() if v)})")
-    _, seqs = model_sequences(args.files, args.asf, pipeline)
-    res = evaluate_reconstruction(model, seqs, idx, frames=args.frames, emission_dim=model.emission_dim)
-    res.update({"model": args.model, "files": list(args.files), "hide": args.hide, "frames": args.frames,
+    check_json_output(args, _inputs(args))
+    with Stages("evaluate reconstruction", ["load model", "read files", "reconstruct"], args.quiet) as stages:
+        stages.step("load model")
+        model, pipeline = load_model(args.model)
+        groups = pipeline.channel_groups()
+        idx = groups.get(args.hide, [])
+        if not idx:
+            raise InvalidValueError(f"cannot hide {args.hide}: the model's skeleton has no {args.hide} channels "
+                                    f"(parts with channels: {', '.join(k for k, v in groups.items() if v)})")
+        stages.step("read files")
+        _, seqs = model_sequences(args.files, args.asf, pipeline)
+        stages.step("reconstruct")
+        res = evaluate_reconstruction(model, seqs, idx, frames=args.hide_frames, emission_dim=model.emission_dim)
+    res.update({"model": args.model, "files": list(args.files), "hide": args.hide, "frames": args.hide_frames,
                 "hidden_channels": [pipeline.feature_names[i] for i in idx]})
-    write_json(args.json, res)
-    if args.json != "-":
-        print(f"reconstruction of {args.hide}: PCC {res['pcc']:.4f} ± {res['pcc_std']:.4f}, "
-              f"MSE {res['mse']:.4f} ± {res['mse_std']:.4f} over {len(seqs)} sequences -> {args.json}")
+    report(args.json, res, f"reconstruction of {args.hide}: PCC {res['pcc']:.4f} ± {res['pcc_std']:.4f}, "
+                           f"MSE {res['mse']:.4f} ± {res['mse_std']:.4f} over {len(seqs)} sequences")
     return 0
 
 
 def run_likelihood(args) -> int:
     from ..experiments.protocol import evaluate_likelihood
+    from ._common import Stages, load_model, model_sequences, report
 
-    model, pipeline = load_model(args.model)
-    _, seqs = model_sequences(args.files, args.asf, pipeline)
-    res = evaluate_likelihood(model, seqs, emission_dim=model.emission_dim)
+    check_json_output(args, _inputs(args))
+    with Stages("evaluate likelihood", ["load model", "read files", "score"], args.quiet) as stages:
+        stages.step("load model")
+        model, pipeline = load_model(args.model)
+        stages.step("read files")
+        _, seqs = model_sequences(args.files, args.asf, pipeline)
+        stages.step("score")
+        res = evaluate_likelihood(model, seqs, emission_dim=model.emission_dim)
     res.update({"model": args.model, "files": list(args.files)})
-    write_json(args.json, res)
-    if args.json != "-":
-        print(f"per-frame log-likelihood {res['per_frame_log_likelihood']:.4f} over {len(seqs)} sequences -> {args.json}")
+    report(args.json, res, f"per-frame log-likelihood {res['per_frame_log_likelihood']:.4f} over {len(seqs)} sequences")
     return 0
 
 
 def run_synthesis(args) -> int:
     from ..errors import InvalidValueError
     from ..experiments.protocol import evaluate_synthesis
+    from ._common import Stages, load_model, model_sequences, report
 
-    model, pipeline = load_model(args.model)
-    if args.num < 2:
-        raise InvalidValueError(f"--num must be >= 2, got {args.num}")
-    frames = args.frames or pipeline.config.window or 60
-    if frames < 7:
-        raise InvalidValueError(f"--frames must be >= 7 for SSIM, got {frames}")
-    ref = model_sequences(args.reference, args.asf, pipeline)[1] if args.reference else None
-    res, _ = evaluate_synthesis(model, args.num, frames, ref, seed=args.seed)
+    check_json_output(args, _inputs(args))
+    with Stages("evaluate synthesis", ["load model", "read files", "generate and score"], args.quiet) as stages:
+        stages.step("load model")
+        model, pipeline = load_model(args.model)
+        frames = args.frames or pipeline.config.window or 60
+        if frames < 7:
+            raise InvalidValueError(f"--frames must be >= 7 for SSIM, got {frames}")
+        stages.step("read files")
+        ref = model_sequences(args.reference, args.asf, pipeline)[1] if args.reference else None
+        stages.step("generate and score")
+        res, _ = evaluate_synthesis(model, args.num, frames, ref, seed=args.seed)
     res.update({"model": args.model, "num": args.num, "frames": frames, "seed": args.seed,
                 "reference": list(args.reference or [])})
-    write_json(args.json, res)
-    if args.json != "-":
-        print(f"average largest SSIM vs generated {res['ssim_vs_generated']:.4f}"
-              + (f", vs reference {res['ssim_vs_reference']:.4f}, training {res['ssim_training']:.4f}"
-                 if ref is not None else "") + f" -> {args.json}")
+    report(args.json, res, f"average largest SSIM vs generated {res['ssim_vs_generated']:.4f}"
+                           + (f", vs reference {res['ssim_vs_reference']:.4f}, training {res['ssim_training']:.4f}"
+                              if ref is not None else ""))
     return 0

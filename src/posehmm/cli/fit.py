@@ -8,12 +8,13 @@ needs no change here: register it (see :mod:`posehmm.registry`) and ``--method``
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from .. import registry
-from ._common import DEMO, load_motions
+from ._common import DEMO, load_motions, report
+from ._options import (POLICY, add_force, add_json, add_quiet, check_json_output, check_output, int_at_least,
+                       positive_float)
 
 ADVERSARIAL_FLAGS = ("--discriminator", "--epochs", "--resume")
 
@@ -23,25 +24,27 @@ def register(sub) -> None:
     f = sub.add_parser("fit", help="fit an HHMM (or a plain HMM or a baseline) to mocap files and write a model file",
                        description="Read mocap files (AMC needs its ASF: --asf, or NN.asf beside the file; "
                                    "'demo' = the embedded synthetic walking data), fit the preprocessing "
-                                   "pipeline and a model, and write MODEL (.npz with JSON metadata).")
+                                   "pipeline and a model, and write MODEL (.npz with JSON metadata). " + POLICY)
     f.add_argument("files", nargs="+", metavar="FILES", help="motion files (.amc, .bvh, exp-map .txt) or 'demo'")
     f.add_argument("--asf", help="ASF skeleton for AMC files")
     f.add_argument("--method", default="hhmm-m", choices=registry.spellings(), metavar="KIND",
                    help=f"model kind (default hhmm-m). {kinds}. Aliases: ml = hhmm-m, adversarial = hhmm-a")
     f.add_argument("--discriminator", choices=("hmm", "cnn"), default=None,
                    help="hhmm-a: HMM-pair (default) or temporal-CNN discriminator")
-    f.add_argument("--epochs", type=int, default=None, help="hhmm-a: training epochs (default 120)")
+    f.add_argument("--epochs", type=int_at_least(1), default=None, help="hhmm-a: training epochs (default 120)")
     f.add_argument("--resume", action="store_true",
-                   help="hhmm-a: continue from the checkpoint MODEL.checkpoint/ (written every epoch)")
-    f.add_argument("--states", type=int, default=10,
-                   help="number of hidden states Q (default 10; the baselines have their own sizes)")
-    f.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
-    f.add_argument("--seed", type=int, default=0, help="random seed of the initialisation (default 0)")
-    f.add_argument("--fps", type=float, default=30.0, help="model frame rate after downsampling (default 30)")
-    f.add_argument("--window", type=int, default=None,
+                   help="hhmm-a: continue from the checkpoint MODEL.checkpoint/ (written every epoch; kept "
+                        "when a run is interrupted) and replace MODEL")
+    f.add_argument("--states", type=int_at_least(2), default=10,
+                   help="number of hidden states Q, >= 2 (default 10; the baselines have their own sizes)")
+    f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write (.npz)")
+    f.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the initialisation (default 0)")
+    f.add_argument("--fps", type=positive_float, default=30.0, help="model frame rate after downsampling (default 30)")
+    f.add_argument("--window", type=int_at_least(2), default=None,
                    help="cut sequences into windows of this many frames (default: whole sequences)")
-    f.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_json(f, "a summary of the fit")
+    add_quiet(f)
+    add_force(f)
     f.set_defaults(func=run_fit, x64=True)
 
 
@@ -62,15 +65,17 @@ def _kind_options(args, kind: str, out: Path) -> dict:
 def run_fit(args) -> int:
     from ..errors import InvalidValueError
 
-    if args.states < 1:
-        raise InvalidValueError(f"--states must be >= 1, got {args.states}")
-    out = Path(args.out)
-    if out.is_dir():
-        raise InvalidValueError(f"--out {out} is a folder; give a model file name such as model.npz")
-    if not out.parent.exists():
-        raise FileNotFoundError(2, "No such file or directory", str(out.parent))
+    inputs = [f for f in args.files if f != DEMO] + [args.asf]
+    out = check_output("--out", args.out, suffixes=(".npz",), inputs=inputs, force=args.force or args.resume)
+    check_json_output(args, inputs + [out])
     kind = registry.canonical(args.method)
     options = _kind_options(args, kind, out)
+    if args.resume:
+        from ..learn.adversarial import CHECKPOINT_NAME
+
+        ckpt = Path(options["checkpoint_dir"]) / CHECKPOINT_NAME
+        if not ckpt.exists():
+            raise InvalidValueError(f"--resume: no checkpoint {ckpt} to continue from; run without --resume")
     import numpy as np
 
     from ..data.io import skeleton_record
@@ -107,9 +112,7 @@ def run_fit(args) -> int:
     details = getattr(model.info, "details", None)
     if hasattr(details, "history"):  # hhmm-a: per-epoch D/G losses and D accuracy
         summary["history"] = details.history()
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(f"fitted {model.kind} (Q={args.states}) on {len(seqs)} sequences / {total} frames, D={seqs[0].shape[1]}: "
-              f"{info['iterations']} iterations, objective {info['objective']:.6g}, {info['seconds']:.1f} s -> {out}")
+    report(args.json, summary, f"fitted {model.kind} (Q={args.states}) on {len(seqs)} sequences / {total} frames, "
+                               f"D={seqs[0].shape[1]}: {info['iterations']} iterations, objective "
+                               f"{info['objective']:.6g}, {info['seconds']:.1f} s -> {out}")
     return 0

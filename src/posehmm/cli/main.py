@@ -5,7 +5,9 @@ imports JAX and the heavy parts of the library only inside its handler, so ``--h
 fast. Commands that compute set ``x64=True`` in their defaults and :func:`main` switches float64
 on for them (:func:`posehmm.runtime.enable_x64`, the one place).
 A user error (:class:`posehmm.errors.PosehmmError`, missing file, bad flag) prints one
-``error: ...`` line to stderr and exits 2; ``--debug`` shows the traceback instead.
+``error: ...`` line to stderr and exits 2; ``--debug`` shows the traceback instead. Ctrl-C
+exits 130 with one line and no partial output. Outputs follow one policy
+(:mod:`posehmm.cli._options`).
 """
 
 from __future__ import annotations
@@ -13,9 +15,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 from .._version import __version__
+from ._options import POLICY
 
 # Subcommand modules, in the order their commands appear in --help.
 COMMAND_MODULES = [
@@ -37,6 +41,8 @@ CMU_ACKNOWLEDGEMENT = (
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse's own convention)
+        # "argument --fps/--frame-rate: must be > 0, got 0" -> "--fps/--frame-rate must be > 0, got 0"
+        message = re.sub(r"^argument (\S+): (must be|expected) ", r"\1 \2 ", message)
         self.exit(2, f"error: {message} (see '{self.prog} --help')\n")
 
 
@@ -44,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="posehmm",
         description="Hierarchical Bayesian and adversarial HMMs for human motion capture.",
-        epilog=CMU_ACKNOWLEDGEMENT,
+        epilog=f"{POLICY} Ctrl-C exits 130 and leaves no partial output. {CMU_ACKNOWLEDGEMENT}",
     )
     parser.add_argument("--version", action="version", version=f"posehmm {__version__}")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
@@ -55,8 +61,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``posehmm ARGV``; returns the exit status (0 success, 2 user error, 1 internal error).
+
+    Ctrl-C ends the process at once with status 130 and the line ``error: interrupted`` (every
+    writer has removed its temporary output by then): letting the interpreter tear down while
+    XLA's threads still run crashed it (SIGSEGV) on most interrupts.
+    """
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+
+
+def _run(argv) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:          # --help, --version (0) and flag errors (2): the code, not an exception
+        return int(exc.code or 0)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
@@ -66,11 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if getattr(args, "x64", False):    # commands that compute run in float64
             enable_x64()
-        rc = args.func(args)
-        return int(rc or 0)
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        return int(args.func(args) or 0)
     except Exception as exc:  # noqa: BLE001 - the CLI boundary
         from ..errors import PosehmmError
 

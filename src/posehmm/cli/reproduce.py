@@ -2,26 +2,30 @@
 
 from __future__ import annotations
 
+from ._options import POLICY, add_force, int_at_least
+
 
 def register(sub) -> None:
     rp = sub.add_parser("reproduce", help="run the paper's experiments (Tables 1 and 3, Fig. 1) on a data directory",
                         description="Fit HMM, HHMM-M, HHMM-A (and baselines) for every action found in DIR, "
                                     "evaluate them and write tables (Markdown, CSV), figures, an animation per "
-                                    "action and results.json.")
+                                    "action and results.json into RESULTS (a new folder, which appears when "
+                                    "the run is complete). " + POLICY)
     rp.add_argument("--data-dir", required=True, metavar="DIR", help="motion-capture root (e.g. ../shared/data)")
     rp.add_argument("--out", required=True, metavar="RESULTS", help="output directory")
     rp.add_argument("--quick", action="store_true", help="one seed, Q in {5, 10}, few adversarial epochs (~minutes)")
     rp.add_argument("--actions", nargs="+", help="subset of actions (walking running boxing jumping_jacks)")
     rp.add_argument("--methods", nargs="+", help="model kinds (default hmm hhmm-m hhmm-a; also crbm erd gpdm; aliases ml, adversarial)")
-    rp.add_argument("--states", nargs="+", type=int, help="Q values of the sweep (Fig. 1)")
-    rp.add_argument("--table-states", type=int, help="Q used for the tables (default 10)")
-    rp.add_argument("--seeds", nargs="+", type=int, help="seeds (default 0 1 2; --quick: 0)")
-    rp.add_argument("--epochs", type=int, help="adversarial epochs per HHMM-A fit")
-    rp.add_argument("--baseline-seeds", type=int, metavar="N",
+    rp.add_argument("--states", nargs="+", type=int_at_least(2), help="Q values of the sweep (Fig. 1)")
+    rp.add_argument("--table-states", type=int_at_least(2), help="Q used for the tables (default 10)")
+    rp.add_argument("--seeds", nargs="+", type=int_at_least(0), help="seeds (default 0 1 2; --quick: 0)")
+    rp.add_argument("--epochs", type=int_at_least(1), help="adversarial epochs per HHMM-A fit")
+    rp.add_argument("--baseline-seeds", type=int_at_least(1), metavar="N",
                     help="run the baselines (crbm erd gpdm) on the first N seeds (default 1)")
     rp.add_argument("--baseline-option", action="append", default=[], metavar="METHOD.NAME=VALUE",
                     help="constructor argument of a baseline, e.g. erd.num_steps=500 (repeatable)")
     rp.add_argument("--no-animation", action="store_true", help="skip the GIFs of generated motion")
+    add_force(rp)
     rp.set_defaults(func=run_reproduce, x64=True)
 
 
@@ -49,7 +53,9 @@ def run_reproduce(args) -> int:
     import sys
     from dataclasses import replace
 
+    from .._files import atomic_dir
     from ..experiments.reproduce import ReproduceConfig, reproduce
+    from ._options import check_output
 
     cfg = ReproduceConfig.quick() if args.quick else ReproduceConfig()
     changes = {}
@@ -77,6 +83,8 @@ def run_reproduce(args) -> int:
         changes["baseline_options"] = _baseline_options(args.baseline_option)
     cfg = replace(cfg, **changes)
     cfg.validate()
-    results = reproduce(args.data_dir, args.out, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
+    out = check_output("--out", args.out, suffixes=None, inputs=[args.data_dir], force=args.force, folder=True)
+    with atomic_dir(out) as tmp:
+        results = reproduce(args.data_dir, tmp, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
     print(f"wrote {args.out}/tables.md, results.json, CSVs and figures in {results['seconds']:.0f} s")
     return 0

@@ -21,8 +21,8 @@ import urllib.request
 from pathlib import Path
 from typing import Iterable
 
-from tqdm import tqdm
 
+from .._progress import progress_bar
 from ..errors import InvalidValueError, PosehmmError
 from .cmu import CMU_ACTIONS
 
@@ -140,8 +140,8 @@ def download_file(url: str, dest, *, progress: bool = True, timeout: float = 60.
         if total is None:
             raise DownloadError(f"{url}: the server sent no Content-Length, so the size cannot be checked")
         got = have
-        bar = tqdm(total=total, initial=have, unit="B", unit_scale=True, desc=dest.name, file=sys.stderr,
-                   disable=not progress, leave=False)
+        bar = progress_bar(total=total, initial=have, unit="B", unit_scale=True, desc=dest.name,
+                           disable=not progress)
         try:
             with open(part, mode) as f:
                 while True:

@@ -63,3 +63,17 @@ class Motion:
         """A copy with new channel values (and optionally names or other fields)."""
         return replace(self, channels=channels,
                        channel_names=self.channel_names if channel_names is None else channel_names, **changes)
+
+    def resampled(self, frame_rate: float) -> "Motion":
+        """The clip at another frame rate, linearly interpolated in time over the same duration
+        (``round(T * frame_rate / self.frame_rate)`` frames; the last value held past the end).
+
+        Interpolate continuous channels: unwrapped angles, not angles wrapped into [-180, 180).
+        """
+        if not float(frame_rate) > 0:
+            raise ValueError(f"frame_rate must be > 0, got {frame_rate}")
+        n = max(1, int(round(self.num_frames * float(frame_rate) / self.frame_rate)))
+        t_old = np.arange(self.num_frames) / self.frame_rate
+        t_new = np.arange(n) / float(frame_rate)
+        x = np.stack([np.interp(t_new, t_old, self.channels[:, c]) for c in range(self.num_channels)], axis=1)
+        return self.with_channels(x.reshape(n, self.num_channels), frame_rate=float(frame_rate))

@@ -494,11 +494,18 @@ class Pipeline:
         x[:, self.kept] = f[:, :d] * self.scale + self.mean
         if heading is not None:
             x = restore_heading(x, self.channel_names, heading)
-        if wrap and self._euler.any():
-            e = self._euler
-            x[:, e] = (x[:, e] + 180.0) % 360.0 - 180.0
+        if wrap:
+            x = self.wrap_angles(x)
         return Motion(x, self.channel_names, self.frame_rate, skeleton=skeleton, source=source,
                       meta={"preprocessed": "inverse"})
+
+    def wrap_angles(self, channels: np.ndarray) -> np.ndarray:
+        """``(T, C)`` channels with the Euler-angle ones wrapped into [-180, 180) (a copy)."""
+        x = np.array(channels, dtype=np.float64)
+        if self._euler.any():
+            e = self._euler
+            x[:, e] = (x[:, e] + 180.0) % 360.0 - 180.0
+        return x
 
     # ---- description ---------------------------------------------------------------------
 

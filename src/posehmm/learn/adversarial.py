@@ -48,6 +48,7 @@ import numpy as np
 import optax
 
 from .._files import atomic_savez
+from .._progress import progress_bar
 from .._validate import check_batch_mask, check_hyper, check_sequences
 from ..errors import InvalidValueError, ModelFileError, ShapeError
 from ..hmm.batch import pad_batch
@@ -638,7 +639,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
             an uninterrupted run bit-for-bit.
         callback: ``callback(epoch, metrics)`` after every epoch (1-based epoch; metrics as in
             :meth:`AdversarialInfo.history`).
-        progress: show a tqdm bar with D/G losses and D accuracies.
+        progress: show a progress bar (:func:`posehmm._progress.progress_bar`) with D/G losses and D accuracies.
         **config: any other :class:`AdversarialConfig` field (``estimator``, ``learning_rate``, ...).
 
     Returns:
@@ -699,12 +700,8 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     x_dev, m_dev = jnp.asarray(x), jnp.asarray(m)
     step_cfg = dataclasses.replace(cfg, epochs=1)  # the step does not depend on the epoch count: one compile
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.epochs, initial=min(start, cfg.epochs), desc=f"HHMM-A ({cfg.discriminator})",
-                   unit="epoch", leave=False)
+    bar = progress_bar(total=cfg.epochs, initial=min(start, cfg.epochs), desc=f"HHMM-A ({cfg.discriminator})",
+                       unit="epoch", disable=not progress)
     t0 = time.perf_counter()
     try:
         for epoch in range(start, cfg.epochs):
@@ -728,15 +725,13 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
                 history[k].append(row[k])
             if ckpt is not None:
                 _save_checkpoint(ckpt, state, history, {**meta, "epoch": epoch + 1})
-            if bar is not None:
-                bar.set_postfix(D=f"{row['d_loss']:.3f}", G=f"{row['g_loss']:.3f}",
-                                acc_real=f"{row['d_accuracy_real']:.2f}", acc_fake=f"{row['d_accuracy_fake']:.2f}")
-                bar.update(1)
+            bar.set_postfix(D=f"{row['d_loss']:.3f}", G=f"{row['g_loss']:.3f}",
+                            acc_real=f"{row['d_accuracy_real']:.2f}", acc_fake=f"{row['d_accuracy_fake']:.2f}")
+            bar.update(1)
             if callback is not None:
                 callback(epoch + 1, {"epoch": epoch + 1, **row})
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     seconds = time.perf_counter() - t0
     num_epochs = len(history["d_loss"])
     info = AdversarialInfo(

@@ -11,12 +11,12 @@ callers never probe with ``hasattr``. A kind is registered with :func:`posehmm.r
 from __future__ import annotations
 
 import contextlib
-import sys
 from typing import Any, ClassVar, NamedTuple
 
 import jax
 import numpy as np
 
+from .._progress import progress_bar
 from ..errors import InvalidValueError
 from ..params import SequenceParams
 
@@ -161,17 +161,19 @@ class MotionModel:
 
 
 @contextlib.contextmanager
-def iteration_bar(desc: str, callback=None, progress: bool = False):
-    """A ``callback(iteration, objective)`` that also advances a tqdm bar on stderr when ``progress``."""
+def iteration_bar(desc: str, callback=None, progress: bool = False, first: int = 0):
+    """A ``callback(iteration, objective)`` that also shows a progress bar on stderr when ``progress``.
+
+    The bar counts completed iterations as the fit's ``info`` does: ``iteration - first + 1``
+    (``first`` = the number of the learner's first counted iteration).
+    """
     if not progress:
         yield callback
         return
-    from tqdm.auto import tqdm
-
-    bar = tqdm(desc=desc, unit="iter", file=sys.stderr, leave=False)
+    bar = progress_bar(desc=desc, unit="iter")
 
     def step(it, value):
-        bar.update(1)
+        bar.n = int(it) - first + 1
         bar.set_postfix(objective=f"{float(value):.6g}")
         if callback is not None:
             callback(it, value)

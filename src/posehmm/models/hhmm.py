@@ -276,7 +276,7 @@ class HHMM(MotionModel):
             callback: ``callback(iteration, objective)`` after every outer iteration.
             progress: show a progress bar of the outer iterations on stderr.
         """
-        with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress) as cb:
+        with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
         self.train_theta = theta

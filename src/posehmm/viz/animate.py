@@ -14,6 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from .._files import atomic_path
+from .._progress import progress_bar
 from ..errors import InvalidValueError, ShapeError
 
 __all__ = ["FORMATS", "animate_positions", "animate_motions", "motion_positions", "check_output_path"]
@@ -55,7 +56,7 @@ def motion_positions(motion, skeleton=None) -> tuple[np.ndarray, np.ndarray | No
 def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Sequence[str] | None = None,
                       max_frames: int | None = None, key_frames: int = 6, dpi: int = 72,
                       panel_size: float = 3.2, azim: float | None = None, elev: float = 10.0,
-                      follow: bool = False) -> Path:
+                      follow: bool = False, progress: bool = False) -> Path:
     """Animate one or more sequences of joint positions side by side.
 
     Args:
@@ -74,6 +75,8 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         elev: camera elevation in degrees.
         follow: keep the root horizontally centred (axes then fixed relative to the body)
             instead of fixed world axes.
+        dpi: resolution, in dots per inch (20 to 1200).
+        progress: a progress bar of the written frames on stderr.
 
     Returns:
         ``out`` as a Path (written atomically: a temporary file in the same folder, then
@@ -84,6 +87,8 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         ShapeError: positions are not ``(T, J, 3)`` or parents do not match ``J``.
     """
     out = check_output_path(out)
+    if not 20 <= int(dpi) <= 1200:
+        raise InvalidValueError(f"dpi must be between 20 and 1200, got {dpi}")
     seqs = [positions] if isinstance(positions, np.ndarray) and positions.ndim == 3 else list(positions)
     seqs = [np.asarray(p, dtype=np.float64) for p in seqs]
     if not seqs:
@@ -191,7 +196,7 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
                                                   extra_args=["-pix_fmt", "yuv420p"]))
             # One draw per frame (FuncAnimation would draw each frame more than once).
             with writer.saving(fig, tmp, dpi):
-                for t in frames:
+                for t in progress_bar(frames, desc=f"animate {out.name}", unit="frames", disable=not progress):
                     for i, a in enumerate(artists):
                         show(a, i, t)
                     writer.grab_frame()

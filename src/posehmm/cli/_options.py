@@ -1,0 +1,124 @@
+"""The command line's one dialect: flag types checked at parse time, ``--json [OUT]``, ``--quiet``,
+``--force``, and the output policy every command follows.
+
+Output policy (stated in every command's ``--help`` and the README):
+
+* a command never writes to one of its input files, whatever the flags;
+* an output path must have the extension of what is written there (``.npz`` model, ``.json``,
+  ``.gif``/``.mp4``/``.png`` animation; a folder for ``sample`` and ``reproduce``);
+* an existing output is replaced only with ``--force`` (``fit --resume`` continues, and so
+  replaces, the model it names);
+* every output is written to a temporary name beside it and renamed into place when complete
+  (folders included), so an error or Ctrl-C leaves no partial output.
+
+Everything here is plain Python: it runs before JAX is imported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+POLICY = ("Outputs: never one of the inputs; the extension must match what is written; an existing output is "
+          "replaced only with --force; written to a temporary name and renamed into place when complete.")
+
+
+def _number(kind, text: str, flag_check, what: str):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    if not flag_check(value):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+    return value
+
+
+def int_at_least(low: int):
+    """argparse type: an int ``>= low``."""
+    def parse(text: str) -> int:
+        return _number(int, text, lambda v: v >= low, f">= {low}")
+
+    parse.__name__ = f"int >= {low}"
+    return parse
+
+
+def int_between(low: int, high: int):
+    """argparse type: an int in ``[low, high]``."""
+    def parse(text: str) -> int:
+        return _number(int, text, lambda v: low <= v <= high, f"between {low} and {high}")
+
+    parse.__name__ = f"int in [{low}, {high}]"
+    return parse
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number ``> 0``."""
+    return _number(float, text, lambda v: 0 < v < float("inf"), "> 0")
+
+
+def add_json(parser, what: str = "the result") -> None:
+    """``--json [OUT]``: bare or ``-`` prints JSON on stdout, a ``.json`` path writes a file."""
+    parser.add_argument("--json", nargs="?", const="-", default=None, metavar="OUT",
+                        help=f"{what} as JSON: on stdout (bare --json or '-') or written to OUT.json")
+
+
+def add_quiet(parser) -> None:
+    """``--quiet`` (alias ``--no-progress``): no progress bars on stderr."""
+    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress bars on stderr")
+
+
+def add_force(parser) -> None:
+    parser.add_argument("--force", action="store_true", help="replace outputs that already exist")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=(), force: bool = False,
+                 folder: bool = False) -> Path:
+    """Check an output path against the policy above; returns it as a :class:`~pathlib.Path`.
+
+    Args:
+        flag: the option that named it (for the message).
+        suffixes: accepted extensions (``None``: a folder).
+        inputs: paths the command reads; the output may be none of them.
+        force: an existing output may be replaced.
+        folder: the output is a folder (it may exist empty without ``--force``).
+    """
+    from ..errors import InvalidValueError
+
+    p = Path(path)
+    if p.is_dir() and not folder:
+        raise InvalidValueError(f"{flag} {p} is a directory; give a file name")
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise InvalidValueError(f"{flag} {p}: expected a {' or '.join(suffixes)} file name "
+                                f"(got {p.suffix or 'no extension'!r})")
+    for src in inputs:
+        if src is None:
+            continue
+        if _same_file(p, Path(src)) or p.resolve() == Path(src).resolve():
+            raise InvalidValueError(f"{flag} {p} is one of the inputs; posehmm never writes over its inputs")
+        if folder and Path(src).resolve().is_relative_to(p.resolve()):
+            raise InvalidValueError(f"{flag} {p} holds the input {src}; posehmm never writes over its inputs")
+    if folder:
+        if p.exists() and not p.is_dir():
+            raise InvalidValueError(f"{flag} {p} exists and is not a folder")
+        if p.is_dir() and any(p.iterdir()) and not force:
+            raise InvalidValueError(f"{flag} {p} exists and is not an empty directory; choose a new one or pass --force")
+    elif p.exists() and not force:
+        raise InvalidValueError(f"{flag} {p} exists; choose a new name or pass --force to replace it")
+    if not (p.parent if str(p.parent) else Path(".")).is_dir():
+        raise InvalidValueError(f"{flag} {p}: the folder {p.parent} does not exist")
+    return p
+
+
+def check_json_output(args, inputs=()) -> None:
+    """Apply :func:`check_output` to ``args.json`` when it names a file (not stdout)."""
+    if args.json not in (None, "-"):
+        check_output("--json", args.json, suffixes=(".json",), inputs=inputs, force=getattr(args, "force", False))
