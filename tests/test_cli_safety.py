@@ -117,6 +117,20 @@ def test_atomic_folder_appears_whole_or_not_at_all(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["new.txt"] and len(list(tmp_path.iterdir())) == 1
 
 
+def test_an_interrupt_removes_the_outputs_being_written(tmp_path):
+    """What the CLI's SIGINT handler runs before it exits: every temporary output goes."""
+    from posehmm import _files
+
+    with pytest.raises(FileNotFoundError):
+        with _files.atomic_dir(tmp_path / "gen") as d:
+            (d / "sample_000.amc").write_text("x")
+            with _files.atomic_path(d / "samples.gif") as gif:
+                gif.write_bytes(b"GIF89a")
+                _files.remove_partial_outputs()
+                assert not d.exists()
+    assert list(tmp_path.iterdir()) == [] and not _files._PARTIAL
+
+
 # ------------------------------------------------------------------------------------------ flag checks
 
 BAD_FLAGS = [
@@ -311,6 +325,16 @@ def test_ctrl_c_exits_130_with_one_line_and_no_output(method, after, tmp_path, d
     if method == "adversarial" and names:                      # the checkpoint is kept for --resume
         assert names == ["m.npz.checkpoint"]
         assert (tmp_path / "m.npz.checkpoint" / "adversarial_checkpoint.npz").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_sample_gif_leaves_no_folder(kind_files, tmp_path):
+    """The measured half-written output: Ctrl-C while the GIF was written left a partial folder."""
+    files, _, _ = kind_files
+    argv = ["sample", "--model", str(files["hmm"]), "--num", "4", "--frames", "3000", "--gif", "--out", "gen"]
+    rc, out, err = _interrupt(argv, tmp_path, 6.0)
+    assert rc == 130 and err.strip().splitlines()[-1] == "error: interrupted", (rc, err)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.slow

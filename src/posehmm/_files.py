@@ -17,11 +17,28 @@ def default_file_mode() -> int:
     return 0o666 & ~_umask()
 
 
+_PARTIAL: set[str] = set()
+"""Temporary outputs being written now (removed by :func:`remove_partial_outputs` on an interrupt)."""
+
+
 def _remove_quietly(path) -> None:
     try:
-        os.unlink(path)
+        if os.path.isdir(path) and not os.path.islink(path):
+            import shutil
+
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            os.unlink(path)
     except OSError:
         pass
+    _PARTIAL.discard(str(path))
+
+
+def remove_partial_outputs() -> None:
+    """Remove every temporary output still being written (for a process that must exit at once,
+    e.g. the command line on Ctrl-C); finished outputs and the targets are untouched."""
+    for path in list(_PARTIAL):
+        _remove_quietly(path)
 
 
 def atomic_write(path, write, mode: str = "wb", *, encoding: str | None = None, newline: str | None = None):
@@ -31,6 +48,7 @@ def atomic_write(path, write, mode: str = "wb", *, encoding: str | None = None, 
     :func:`open` (text modes). Returns ``path`` as a :class:`~pathlib.Path`."""
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
+    _PARTIAL.add(tmp)
     try:
         os.chmod(tmp, default_file_mode())
         with os.fdopen(fd, mode, encoding=encoding, newline=newline) as f:
@@ -38,6 +56,7 @@ def atomic_write(path, write, mode: str = "wb", *, encoding: str | None = None, 
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, p)
+        _PARTIAL.discard(tmp)
     except BaseException:
         _remove_quietly(tmp)
         raise
@@ -65,10 +84,12 @@ def atomic_path(path):
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
     os.close(fd)
+    _PARTIAL.add(tmp)
     try:
         os.chmod(tmp, default_file_mode())
         yield Path(tmp)
         os.replace(tmp, p)
+        _PARTIAL.discard(tmp)
     except BaseException:
         _remove_quietly(tmp)
         raise
@@ -91,6 +112,7 @@ def atomic_dir(path):
     p = Path(path)
     parent = p.parent if str(p.parent) else Path(".")
     tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=parent))
+    _PARTIAL.add(str(tmp))
     try:
         os.chmod(tmp, 0o777 & ~_umask())      # mkdtemp makes 0o700 folders
         yield tmp
@@ -100,10 +122,11 @@ def atomic_dir(path):
             os.rmdir(old)
             os.replace(p, old)
         os.replace(tmp, p)
+        _PARTIAL.discard(str(tmp))
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        _remove_quietly(tmp)
         raise
 
 

@@ -81,7 +81,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=(), force: bool = False,
-                 folder: bool = False) -> Path:
+                 folder: bool = False, hint: str = "") -> Path:
     """Check an output path against the policy above; returns it as a :class:`~pathlib.Path`.
 
     Args:
@@ -90,6 +90,7 @@ def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=()
         inputs: paths the command reads; the output may be none of them.
         force: an existing output may be replaced.
         folder: the output is a folder (it may exist empty without ``--force``).
+        hint: appended to the message of a wrong extension.
     """
     from ..errors import InvalidValueError
 
@@ -98,7 +99,7 @@ def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=()
         raise InvalidValueError(f"{flag} {p} is a directory; give a file name")
     if suffixes is not None and p.suffix.lower() not in suffixes:
         raise InvalidValueError(f"{flag} {p}: expected a {' or '.join(suffixes)} file name "
-                                f"(got {p.suffix or 'no extension'!r})")
+                                f"(got {p.suffix or 'no extension'!r}){hint}")
     for src in inputs:
         if src is None:
             continue
@@ -121,4 +122,5 @@ def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=()
 def check_json_output(args, inputs=()) -> None:
     """Apply :func:`check_output` to ``args.json`` when it names a file (not stdout)."""
     if args.json not in (None, "-"):
-        check_output("--json", args.json, suffixes=(".json",), inputs=inputs, force=getattr(args, "force", False))
+        check_output("--json", args.json, suffixes=(".json",), inputs=inputs, force=getattr(args, "force", False),
+                     hint="; put the input files before --json, or use --json - for stdout")

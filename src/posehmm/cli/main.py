@@ -16,6 +16,7 @@ import argparse
 import importlib
 import os
 import re
+import signal
 import sys
 
 from .._version import __version__
@@ -63,17 +64,38 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``posehmm ARGV``; returns the exit status (0 success, 2 user error, 1 internal error).
 
-    Ctrl-C ends the process at once with status 130 and the line ``error: interrupted`` (every
-    writer has removed its temporary output by then): letting the interpreter tear down while
-    XLA's threads still run crashed it (SIGSEGV) on most interrupts.
+    Ctrl-C ends the process at once with status 130 and the line ``error: interrupted``, after
+    removing the temporary outputs being written. It is handled by a SIGINT handler, not a
+    ``KeyboardInterrupt``: raised inside a garbage-collector callback of JAX's the exception is
+    ignored and the command ran on (measured); and letting the interpreter tear down while XLA's
+    threads still run crashed it (SIGSEGV) on most interrupts.
     """
+    previous = signal.signal(signal.SIGINT, _interrupted) if _main_thread() else None
     try:
         return _run(argv)
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(130)
+    except KeyboardInterrupt:           # raised by other code: the same exit
+        _interrupted()
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _interrupted(*_):
+    from .._files import remove_partial_outputs
+
+    remove_partial_outputs()
+    if sys.stderr.isatty():
+        sys.stderr.write("\r\x1b[K")            # over a live progress bar
+    print("error: interrupted", file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(130)
 
 
 def _run(argv) -> int:
