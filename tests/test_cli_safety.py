@@ -268,7 +268,9 @@ def test_every_kind_in_every_command(kind, kind_files, tmp_path, capsys):
     rec = tmp_path / "rec.json"
     rc, out, err = run(capsys, "evaluate", "reconstruction", "--model", model, amc, "--asf", asf, "--hide",
                        "left_leg", "--json", rec, "--quiet")
-    assert rc == 0 and np.isfinite(json.loads(rec.read_text())["mse"]), err
+    scores = json.loads(rec.read_text())
+    assert rc == 0 and np.isfinite(scores["mse"]) and scores["rmse_deg"] > 0, err
+    assert all(s["rmse_deg"] > 0 for s in scores["per_sequence"])
     rc, out, err = run(capsys, "evaluate", "synthesis", "--model", model, "--num", 3, "--frames", 10, "--json",
                        "--quiet")
     assert rc == 0 and 0 < json.loads(out)["ssim_vs_generated"] <= 1, err

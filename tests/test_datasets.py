@@ -13,10 +13,10 @@ from posehmm.errors import DataFormatError, InvalidValueError
 def test_cmu_action_table():
     walk = cmu_trials("walking")
     assert [t for t in walk if t.startswith("35_")] == [f"35_{i:02d}" for i in [*range(1, 17), *range(28, 35)]]
-    assert "02_02" in walk and "35_17" not in walk
-    assert cmu_trials("run") == [f"35_{i:02d}" for i in range(17, 27)] + ["09_07"]
-    assert cmu_trials("boxing") == ["13_17"]
-    assert cmu_trials("walking", subjects=[2]) == ["02_02"]
+    assert walk[-3:] == ["02_01", "02_02", "16_15"] and "35_17" not in walk    # three subjects (LOSO)
+    assert cmu_trials("run") == [f"35_{i:02d}" for i in range(17, 27)] + ["09_07", "02_03"]
+    assert cmu_trials("boxing") == ["13_17", "02_05"]
+    assert cmu_trials("walking", subjects=[2]) == ["02_01", "02_02"]
     assert cmu_trials("running", subjects=[35], trials=[17, 18, 40]) == ["35_17", "35_18"]
     assert cmu_trials("jumping_jacks") == ["13_29", "13_30", "14_14"]
     with pytest.raises(InvalidValueError, match="unknown CMU action"):
@@ -33,10 +33,11 @@ def test_label_segments_closed_form():
 
 def test_load_cmu_by_action_real(data_root):
     walks = load_cmu("walking", root=data_root)
-    assert [m.meta["trial"] for m in walks] == [f"35_{i:02d}" for i in range(1, 11)] + ["02_02"]
+    assert [m.meta["trial"] for m in walks] == [f"35_{i:02d}" for i in range(1, 11)] + ["02_01", "02_02", "16_15"]
     assert {m.num_channels for m in walks} == {62} and walks[0].num_frames == 358
     assert all(m.meta["action"] == "walking" and m.frame_rate == 120.0 for m in walks)
-    assert walks[-1].meta["asf"].endswith("02.asf") and walks[0].meta["asf"].endswith("35.asf")
+    assert walks[-2].meta["asf"].endswith("02.asf") and walks[0].meta["asf"].endswith("35.asf")
+    assert walks[-1].meta["asf"].endswith("16.asf") and walks[-1].num_frames == 471
     runs = load_cmu("run", root=data_root, subjects=[9])
     assert [(m.meta["trial"], m.num_frames) for m in runs] == [("09_07", 138)]
 

@@ -243,3 +243,34 @@ def test_reproduce_rejects_bad_settings_before_reading_data(tmp_path, capsys):
         r = _cli(capsys, "reproduce", "--data-dir", str(tmp_path), "--out", str(out), *args)
         assert r.returncode == 2 and r.stderr.startswith("error: "), (args, r.stderr)
     assert not out.exists()
+
+
+def test_loso_folds_hold_out_each_subject_and_keep_back_one_trial_per_training_subject():
+    from posehmm.experiments.loso import loso_folds
+
+    folds = loso_folds("walking", ["35_01", "35_02", "35_03", "02_01", "02_02", "16_15"])
+    assert [f.held_out for f in folds] == ["02", "16", "35"]
+    f02, f16, f35 = folds
+    assert f02.cross_subject == ("02_01", "02_02") and f02.same_subject == ("35_03",)
+    assert f02.train == ("16_15", "35_01", "35_02")
+    assert f16.same_subject == ("02_02", "35_03") and f16.train == ("02_01", "35_01", "35_02")
+    assert f35.cross_subject == ("35_01", "35_02", "35_03") and f35.train == ("02_01", "16_15")
+    for f in folds:                                     # disjoint, and no held-out subject in training
+        assert not set(f.train) & set(f.same_subject) and all(t.split("_")[0] != f.held_out for t in f.train)
+    assert loso_folds("boxing", ["13_17"]) == []
+
+
+@pytest.mark.slow
+def test_loso_runs_and_reports_same_and_cross_subject(data_root):
+    from posehmm.experiments.loso import LosoConfig, loso_tables, run_loso
+
+    cfg = LosoConfig(actions=("running",), methods=("hmm",), num_states=3, centre=(False, True))
+    res = run_loso(data_root, cfg)
+    assert [f["held_out"] for f in res["folds"]] == ["02", "09", "35"]
+    summary = res["summary"]["running"]
+    assert set(summary) == {"hmm", "hmm+centre"}
+    for variant in summary.values():
+        cross = variant["cross_subject"]["mean"]
+        assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
+    text = loso_tables(res)
+    assert "| HMM + centring | cross-subject |" in text and "## running" in text

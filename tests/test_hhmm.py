@@ -317,3 +317,26 @@ def test_bad_input_errors():
 def test_score_rejects_wrong_dimension(fitted):
     with pytest.raises(ShapeError, match="emission_dim=2"):
         fitted.score([np.zeros((10, 3))])
+
+
+@pytest.mark.parametrize("cls", ["HHMM", "GaussianHMM"])
+def test_centred_models_are_equivariant_to_constant_offsets(cls):
+    """With centre=True a constant per-channel offset c (a subject's posture) moves the imputation
+    by c and leaves the score unchanged: exactly, whatever the model learned."""
+    from posehmm import models
+    from posehmm.models.base import centre_on_observed
+
+    rng = np.random.default_rng(4)
+    seqs = [rng.normal(size=(30, 3)) + np.array([0.0, 2.0, -1.0]) * (i % 2) for i in range(6)]
+    model = getattr(models, cls)(num_states=2, max_iter=3, seed=0, centre=True).fit(seqs)
+    x = seqs[1]
+    obs = np.ones(x.shape, bool)
+    obs[:15, 0] = False
+    c = np.array([5.0, -3.0, 0.5])
+    np.testing.assert_allclose(model.reconstruct(x + c, obs), model.reconstruct(x, obs) + c, atol=1e-9)
+    np.testing.assert_allclose(model.score([x + c]).log_likelihood, model.score([x]).log_likelihood, rtol=1e-10)
+    xc, mu = centre_on_observed(x, obs)
+    np.testing.assert_allclose(mu, [x[15:, 0].mean(), x[:, 1].mean(), x[:, 2].mean()], rtol=1e-12)
+    assert np.all(xc[:15, 0] == 0) and np.allclose(xc[obs].reshape(-1), (x - mu)[obs].reshape(-1))
+    plain = getattr(models, cls)(num_states=2, max_iter=3, seed=0).fit(seqs)
+    assert not np.allclose(plain.reconstruct(x + c, obs), plain.reconstruct(x, obs) + c, atol=1e-3)

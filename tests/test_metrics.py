@@ -416,3 +416,42 @@ def test_errors_are_posehmm_errors_and_import_is_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_rmse_deg_undoes_the_scaling_of_angle_channels():
+    """rmse_deg = RMSE of (pred - true) * degrees_per_unit over hidden entries of angle channels only."""
+    from posehmm.metrics.reconstruction import reconstruction_scores
+
+    rng = np.random.default_rng(3)
+    true = rng.normal(size=(10, 3))
+    pred = true + np.array([0.5, -1.0, 7.0])                    # channel 2: not an angle (NaN scale)
+    hidden = np.zeros((10, 3), bool)
+    hidden[:5] = True
+    scale = np.array([4.0, 2.0, np.nan])
+    out = reconstruction_scores([(true, pred, hidden), (true, true, hidden)], degrees_per_unit=scale)
+    want_first = np.sqrt(((0.5 * 4.0) ** 2 + (1.0 * 2.0) ** 2) / 2)
+    assert out["per_sequence"][0]["rmse_deg"] == pytest.approx(want_first, rel=1e-12)
+    assert out["per_sequence"][1]["rmse_deg"] == 0.0
+    assert out["rmse_deg"] == pytest.approx(want_first / np.sqrt(2), rel=1e-12)   # pooled over both
+    assert "rmse_deg" not in reconstruction_scores([(true, pred, hidden)])
+    with pytest.raises(ShapeError, match="degrees_per_unit must have shape"):
+        reconstruction_scores([(true, pred, hidden)], degrees_per_unit=scale[:2])
+
+
+def test_pipeline_degrees_per_unit_is_the_angle_channels_scale():
+    from posehmm.data.preprocess import Pipeline, PreprocessConfig
+    from posehmm.datasets import demo_dataset
+
+    motions = demo_dataset(subjects=(1,), trials=1, seconds=1.0)
+    pipe = Pipeline.fit(motions, PreprocessConfig(target_fps=30.0))
+    deg = pipe.degrees_per_unit()
+    names = pipe.feature_names
+    assert deg.shape == (pipe.feature_dim,)
+    for i, name in enumerate(names):
+        is_angle = name.rsplit("_", 1)[-1] in ("rx", "ry", "rz")
+        assert np.isfinite(deg[i]) == is_angle, name
+    x = np.asarray(pipe.transform_many(motions)[0])
+    back = pipe.inverse(x + 1.0 / np.where(np.isfinite(deg), deg, 1.0), wrap=False).channels   # +1 degree
+    base = pipe.inverse(x, wrap=False).channels
+    kept_angles = [pipe.kept[i] for i in range(pipe.dim) if np.isfinite(deg[i])]
+    np.testing.assert_allclose((back - base)[:, kept_angles], 1.0, atol=1e-9)

@@ -212,3 +212,13 @@ def check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InvalidValueError(f"{name} must be a positive int, got {v!r}")
     return int(num_sequences), int(num_timesteps)
+
+
+def coerce_config_fields(config) -> None:
+    """Give every field of a frozen config dataclass whose default is a bool, int or float that
+    plain Python type (NumPy scalars and JSON numbers alike), so configs serialise and hash the same."""
+    import dataclasses
+
+    for f in dataclasses.fields(config):
+        if type(f.default) in (bool, int, float):
+            object.__setattr__(config, f.name, type(f.default)(getattr(config, f.name)))

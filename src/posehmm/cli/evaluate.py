@@ -66,11 +66,13 @@ def run_reconstruction(args) -> int:
         stages.step("read files")
         _, seqs = model_sequences(args.files, args.asf, pipeline)
         stages.step("reconstruct")
-        res = evaluate_reconstruction(model, seqs, idx, frames=args.hide_frames, emission_dim=model.emission_dim)
+        res = evaluate_reconstruction(model, seqs, idx, frames=args.hide_frames, emission_dim=model.emission_dim,
+                                      degrees_per_unit=pipeline.degrees_per_unit())
     res.update({"model": args.model, "files": list(args.files), "hide": args.hide, "frames": args.hide_frames,
                 "hidden_channels": [pipeline.feature_names[i] for i in idx]})
     report(args.json, res, f"reconstruction of {args.hide}: PCC {res['pcc']:.4f} ± {res['pcc_std']:.4f}, "
-                           f"MSE {res['mse']:.4f} ± {res['mse_std']:.4f} over {len(seqs)} sequences")
+                           f"MSE {res['mse']:.4f} ± {res['mse_std']:.4f}, RMSE {res['rmse_deg']:.2f} deg over "
+                           f"{len(seqs)} sequences")
     return 0
 
 

@@ -37,6 +37,11 @@ def register(sub) -> None:
                         "when a run is interrupted) and replace MODEL")
     f.add_argument("--states", type=int_at_least(2), default=10,
                    help="number of hidden states Q, >= 2 (default 10; the baselines have their own sizes)")
+    f.add_argument("--centre", action="store_true",
+                   help="hmm, hhmm-m, hhmm-a: centre every sequence on its observed mean (fit, score, sample and "
+                        "impute in offset-free coordinates; the mean is added back): carries a model over to "
+                        "subjects it was not trained on (docs/cross_subject.md). Default off: Algorithm 1 as the "
+                        "paper states it")
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write (.npz)")
     f.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the initialisation (default 0)")
     f.add_argument("--fps", type=positive_float, default=30.0, help="model frame rate after downsampling (default 30)")
@@ -70,6 +75,10 @@ def run_fit(args) -> int:
     check_json_output(args, inputs + [out])
     kind = registry.canonical(args.method)
     options = _kind_options(args, kind, out)
+    if args.centre:
+        if not registry.info(kind).uses_states:
+            raise InvalidValueError(f"--centre: only for hmm, hhmm-m and hhmm-a, not {kind}")
+        options["centre"] = True
     if args.resume:
         from ..learn.adversarial import CHECKPOINT_NAME
 

@@ -14,6 +14,11 @@ def register(sub) -> None:
     rp.add_argument("--data-dir", required=True, metavar="DIR", help="motion-capture root (e.g. ../shared/data)")
     rp.add_argument("--out", required=True, metavar="RESULTS", help="output directory")
     rp.add_argument("--quick", action="store_true", help="one seed, Q in {5, 10}, few adversarial epochs (~minutes)")
+    rp.add_argument("--protocol", choices=("paper", "loso"), default="paper",
+                    help="paper: the documented trial splits, Tables 1 and 3 and Fig. 1 (default); loso: leave one "
+                         "subject out per action (posehmm.experiments.loso), same- and cross-subject reconstruction "
+                         "tables (tables_loso.md, loso.json); it uses --actions, --methods, --table-states (Q), "
+                         "--seeds, --epochs and --quick")
     rp.add_argument("--actions", nargs="+", help="subset of actions (walking running boxing jumping_jacks)")
     rp.add_argument("--methods", nargs="+", help="model kinds (default hmm hhmm-m hhmm-a; also crbm erd gpdm; aliases ml, adversarial)")
     rp.add_argument("--states", nargs="+", type=int_at_least(2), help="Q values of the sweep (Fig. 1)")
@@ -57,6 +62,8 @@ def run_reproduce(args) -> int:
     from ..experiments.reproduce import ReproduceConfig, reproduce
     from ._options import check_output
 
+    if args.protocol == "loso":
+        return _run_loso(args)
     cfg = ReproduceConfig.quick() if args.quick else ReproduceConfig()
     changes = {}
     if args.actions:
@@ -87,4 +94,31 @@ def run_reproduce(args) -> int:
     with atomic_dir(out) as tmp:
         results = reproduce(args.data_dir, tmp, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
     print(f"wrote {args.out}/tables.md, results.json, CSVs and figures in {results['seconds']:.0f} s")
+    return 0
+
+
+def _run_loso(args) -> int:
+    import sys
+
+    from .._files import atomic_dir
+    from ..experiments.loso import LosoConfig, run_loso, write_loso
+    from ._options import check_output
+
+    cfg = LosoConfig(adversarial_epochs=3) if args.quick else LosoConfig()
+    if args.actions:
+        cfg.actions = tuple(args.actions)
+    if args.methods:
+        cfg.methods = tuple(args.methods)
+    if args.table_states is not None:
+        cfg.num_states = args.table_states
+    if args.seeds:
+        cfg.seeds = tuple(args.seeds)
+    if args.epochs is not None:
+        cfg.adversarial_epochs = args.epochs
+    cfg.validate()
+    out = check_output("--out", args.out, suffixes=None, inputs=[args.data_dir], force=args.force, folder=True)
+    with atomic_dir(out) as tmp:
+        results = run_loso(args.data_dir, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
+        write_loso(tmp, results)
+    print(f"wrote {args.out}/tables_loso.md and loso.json in {results['seconds']:.0f} s")
     return 0

@@ -499,6 +499,15 @@ class Pipeline:
         return Motion(x, self.channel_names, self.frame_rate, skeleton=skeleton, source=source,
                       meta={"preprocessed": "inverse"})
 
+    def degrees_per_unit(self) -> np.ndarray:
+        """``(feature_dim,)``: degrees per model-space unit of each Euler-angle feature (its z-score
+        scale), NaN for the other features (translations, velocities). Turns a model-space error
+        into degrees, whatever the scaling (``rmse_deg``)."""
+        out = np.full(self.feature_dim, np.nan)
+        angle = self._euler[self.kept]
+        out[: self.dim][angle] = self.scale[angle]
+        return out
+
     def wrap_angles(self, channels: np.ndarray) -> np.ndarray:
         """``(T, C)`` channels with the Euler-angle ones wrapped into [-180, 180) (a copy)."""
         x = np.array(channels, dtype=np.float64)

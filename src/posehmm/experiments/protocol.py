@@ -35,7 +35,7 @@ def _check_sequences(sequences: Sequence[np.ndarray], emission_dim: int | None, 
 
 def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx: Sequence[int], *,
                             frames: str = "first-half", emission_dim: int | None = None,
-                            subsets: dict[str, Sequence[int]] | None = None) -> dict:
+                            subsets: dict[str, Sequence[int]] | None = None, degrees_per_unit=None) -> dict:
     """Missing-body-part reconstruction (method.md §5.3).
 
     For every sequence ``(T, D)``: hide ``channel_idx`` for the chosen ``frames``
@@ -45,6 +45,8 @@ def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx:
     Args:
         subsets: optional named lists of sequence indices (e.g. the cross-subject windows); each
             non-empty one is also scored alone, from the same imputations, under ``subsets[name]``.
+        degrees_per_unit: optional ``(D,)`` (:meth:`~posehmm.data.preprocess.Pipeline.degrees_per_unit`):
+            adds ``rmse_deg``, the hidden joint angles' RMSE in degrees.
 
     Returns:
         The dict of :func:`posehmm.metrics.reconstruction.reconstruction_scores` (``pcc``,
@@ -64,9 +66,9 @@ def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx:
         x_in = np.where(observed, x, 0.0)
         pred = np.asarray(model.reconstruct(x_in, observed), dtype=np.float64)
         triplets.append((x, pred, hidden))
-    out = reconstruction_scores(triplets)
+    out = reconstruction_scores(triplets, degrees_per_unit=degrees_per_unit)
     if subsets:
-        out["subsets"] = {name: reconstruction_scores([triplets[int(i)] for i in idx])
+        out["subsets"] = {name: reconstruction_scores([triplets[int(i)] for i in idx], degrees_per_unit=degrees_per_unit)
                           for name, idx in subsets.items() if len(idx)}
     return out
 

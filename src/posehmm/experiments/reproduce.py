@@ -78,7 +78,10 @@ HIDE_PARTS = ("left_leg", "right_arm")
 
 
 def label(method: str) -> str:
-    """The table label of a model kind (the registry's) or of a paper-only row."""
+    """The table label of a model kind (the registry's), of a paper-only row, or of a kind with
+    per-sequence centring (``"hhmm-m+centre"``)."""
+    if method.endswith("+centre"):
+        return label(method[: -len("+centre")]) + " + centring"
     return PAPER_LABELS.get(method) or registry.info(method).label
 
 
@@ -215,19 +218,24 @@ _FLOAT32_BASELINES = ("crbm", "erd")
 
 
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
-               adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None):
+               adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None,
+               centre: bool = False):
     """Train one model kind (:mod:`posehmm.registry`) on model-space windows; returns the fitted model.
 
     ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
     baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD); ``init_model`` is the fitted
-    HHMM-M an HHMM-A run starts from (else it fits its own).
+    HHMM-M an HHMM-A run starts from (else it fits its own); ``centre`` turns on per-sequence
+    centring (the HMM family's ``centre`` option).
     """
     kind = registry.canonical(method)
+    options = {"centre": True} if centre else {}
+    if centre and not registry.info(kind).uses_states:
+        raise InvalidValueError(f"centre: only for the HMM family, not {kind}")
     if kind == "hhmm-a":
-        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs)
+        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs, **options)
         return model.fit(list(train), init=init_model)
     if registry.info(kind).uses_states:
-        return registry.create(kind, num_states=num_states, seed=seed).fit(train)
+        return registry.create(kind, num_states=num_states, seed=seed, **options).fit(train)
     model = registry.create(kind, num_states=num_states, seed=seed, **(baseline_options or {}))
     dtype = np.float32 if kind in _FLOAT32_BASELINES else np.float64
     return model.fit([np.asarray(w, dtype) for w in train], progress=False)

@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Sequence
-import dataclasses
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -27,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._validate import coerce_config_fields
 from ..errors import ConvergenceWarning, InvalidValueError, ShapeError
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..params import HHMMHyper, SequenceParams, prior_mean
@@ -68,6 +68,10 @@ class EBConfig:
             mean (False); the first Step 3 always starts at the prior mean.
         n_init: k-means restarts.
         seed: seed of the k-means initialisation (the only random step).
+        centre: (used by the model classes) centre every sequence on the mean of its observed
+            entries before fitting, adapting, scoring and imputing, and add the mean back to the
+            imputation: a per-sequence offset shared by all states that removes a subject's
+            posture offsets (docs/cross_subject.md). False is Algorithm 1 as the paper states it.
     """
 
     num_states: int = 10
@@ -86,11 +90,10 @@ class EBConfig:
     warm_start: bool = True
     n_init: int = 10
     seed: int = 0
+    centre: bool = False
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):            # plain Python types (JSON, one jit cache entry)
-            if type(f.default) in (bool, int, float):
-                object.__setattr__(self, f.name, type(f.default)(getattr(self, f.name)))
+        coerce_config_fields(self)                    # plain Python types (JSON, one jit cache entry)
         if self.concentration is not None:
             object.__setattr__(self, "concentration", float(self.concentration))
         if int(self.num_states) < 1:

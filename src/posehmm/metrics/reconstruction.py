@@ -195,7 +195,8 @@ def _nanstat(values: list[float]) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std()), int(v.size)
 
 
-def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "exclude"] = "zero") -> dict:
+def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "exclude"] = "zero",
+                          degrees_per_unit=None) -> dict:
     """PCC and MSE of imputed hidden entries over a set of test sequences (method.md §5.3).
 
     Args:
@@ -204,6 +205,10 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
         constant_prediction: how a hidden channel whose true values vary but whose prediction
             is constant counts: ``"zero"`` (r = 0, default) or ``"exclude"`` (dropped like an
             undefined channel).
+        degrees_per_unit: optional ``(D,)`` factor from a channel's units to degrees (the
+            preprocessing's z-score scale of an angle channel; NaN for channels that are no
+            angle). With it the result also has ``rmse_deg``: the RMSE over the hidden entries
+            of angle channels in degrees, independent of the scaling (per sequence too).
 
     Returns:
         A JSON-ready dict:
@@ -217,7 +222,8 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
           entries); ``mse_std``: population std over the per-sequence MSEs;
           ``mse_sequence_mean``: the plain mean of the per-sequence MSEs.
         * ``num_sequences``, ``num_hidden_entries``, ``num_undefined_channels``,
-          ``num_constant_prediction_channels``, ``constant_prediction``.
+          ``num_constant_prediction_channels``, ``constant_prediction``; ``rmse_deg`` with
+          ``degrees_per_unit``.
         * ``per_sequence``: one dict per sequence with ``pcc``, ``mse``,
           ``num_hidden_entries``, ``hidden_channels`` (indices), ``pcc_per_channel`` (r of
           those channels, NaN where undefined), ``num_undefined_channels``,
@@ -231,8 +237,10 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
         raise InvalidValueError(f"constant_prediction must be 'zero' or 'exclude', got {constant_prediction!r}")
     if isinstance(sequences, np.ndarray) or not isinstance(sequences, Sequence) or len(sequences) == 0:
         raise InvalidValueError("sequences must be a non-empty list of (true, pred, hidden) triples")
+    deg = None if degrees_per_unit is None else np.asarray(degrees_per_unit, dtype=np.float64)
     per_sequence = []
     total_sq, total_n = 0.0, 0
+    deg_sq, deg_n = 0.0, 0
     for i, item in enumerate(sequences):
         if not isinstance(item, (tuple, list)) or len(item) != 3:
             raise InvalidValueError(f"sequences[{i}] must be a (true, pred, hidden) triple")
@@ -260,6 +268,16 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
             "num_undefined_channels": int(undefined.size),
             "num_constant_prediction_channels": int(const_pred.size),
         })
+        if deg is not None:
+            if deg.shape != (t.shape[1],):
+                raise ShapeError(f"degrees_per_unit must have shape ({t.shape[1]},) like sequences[{i}], "
+                                 f"got {deg.shape}")
+            angle = h & np.isfinite(deg)[None, :]
+            err = np.where(angle, (p - t) * np.where(np.isfinite(deg), deg, 0.0)[None, :], 0.0)
+            n_angle = int(angle.sum())
+            deg_sq += float((err ** 2).sum())
+            deg_n += n_angle
+            per_sequence[-1]["rmse_deg"] = float(np.sqrt((err ** 2).sum() / n_angle)) if n_angle else float("nan")
     pcc, pcc_std, n_pcc = _nanstat([s["pcc"] for s in per_sequence])
     mses = np.array([s["mse"] for s in per_sequence])
     return {
@@ -274,5 +292,6 @@ def reconstruction_scores(sequences, *, constant_prediction: Literal["zero", "ex
         "num_undefined_channels": sum(s["num_undefined_channels"] for s in per_sequence),
         "num_constant_prediction_channels": sum(s["num_constant_prediction_channels"] for s in per_sequence),
         "constant_prediction": constant_prediction,
+        **({"rmse_deg": float(np.sqrt(deg_sq / deg_n)) if deg_n else float("nan")} if deg is not None else {}),
         "per_sequence": per_sequence,
     }

@@ -20,7 +20,7 @@ from .._progress import progress_bar
 from ..errors import InvalidValueError
 from ..params import SequenceParams
 
-__all__ = ["MotionModel", "FitInfo", "Score", "Samples", "iteration_bar"]
+__all__ = ["MotionModel", "FitInfo", "Score", "Samples", "iteration_bar", "centre_on_observed"]
 
 
 class FitInfo(NamedTuple):
@@ -182,3 +182,18 @@ def iteration_bar(desc: str, callback=None, progress: bool = False, first: int =
         yield step
     finally:
         bar.close()
+
+
+def centre_on_observed(x, observed=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(x - mu, mu)`` for one ``(T, D)`` sequence: ``mu (D,)`` is each channel's mean over its
+    observed frames (all frames without ``observed``; 0 for a channel with none), and unobserved
+    entries stay 0. The per-sequence offset of the ``centre`` option: it removes a subject's
+    constant posture offsets (in CMN's spirit) before the states see the data.
+    """
+    a = np.asarray(x)
+    dtype = a.dtype if np.issubdtype(a.dtype, np.floating) else np.float64
+    a = a.astype(np.float64)
+    o = np.ones(a.shape, bool) if observed is None else np.asarray(observed, bool)
+    count = o.sum(axis=0)
+    mu = np.where(count > 0, np.where(o, a, 0.0).sum(axis=0) / np.maximum(count, 1), 0.0)
+    return np.where(o, a - mu, 0.0).astype(dtype), mu

@@ -22,14 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._random import as_key
-from .._validate import check_sample_args
+from .._validate import check_sample_args, coerce_config_fields
 from ..errors import InvalidValueError
 from ..params import HHMMHyper, HMMParams, SequenceParams
 from ..learn.em import fit_em
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
-from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
+from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
 from .hhmm import _batch_impute, _prepare, batch_log_likelihood, sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
@@ -38,7 +38,8 @@ __all__ = ["GaussianHMM", "HMMConfig"]
 @dataclass(frozen=True)
 class HMMConfig:
     """Settings of :class:`GaussianHMM` (JSON-serialisable): ``num_states``, Baum-Welch ``max_iter`` and
-    relative ``tol``, variance floor ``min_variance``, k-means ``n_init`` and ``seed``."""
+    relative ``tol``, variance floor ``min_variance``, k-means ``n_init`` and ``seed``; ``centre``
+    as in :class:`~posehmm.learn.empirical_bayes.EBConfig`."""
 
     num_states: int = 10
     max_iter: int = 100
@@ -46,8 +47,10 @@ class HMMConfig:
     min_variance: float = 1e-3
     n_init: int = 10
     seed: int = 0
+    centre: bool = False
 
     def __post_init__(self):
+        coerce_config_fields(self)
         if int(self.num_states) < 1:
             raise InvalidValueError(f"num_states must be >= 1, got {self.num_states}")
         if int(self.max_iter) < 0 or int(self.n_init) < 1:
@@ -70,13 +73,14 @@ def _as_hyper(params: HMMParams) -> HHMMHyper:
 class GaussianHMM(MotionModel):
     """Diagonal-Gaussian HMM fitted by Baum-Welch; the ``"hmm"`` baseline of method.md §6.
 
+    Args: ``num_states``, ``dtype`` (as :class:`~posehmm.models.hhmm.HHMM`) and any :class:`HMMConfig` field.
+
     Attributes (after ``fit`` or ``load``): ``params`` (:class:`~posehmm.hmm.HMMParams`), ``info``
     (:class:`~posehmm.models.hhmm.FitInfo`), ``kind = "hmm"``, ``preprocessing``, ``extra``.
     """
 
-    def __init__(self, num_states: int = 10, *, max_iter: int = 100, tol: float = 1e-4, min_variance: float = 1e-3,
-                 n_init: int = 10, seed: int = 0, dtype=None):
-        self.config = HMMConfig(int(num_states), int(max_iter), float(tol), float(min_variance), int(n_init), int(seed))
+    def __init__(self, num_states: int = 10, *, dtype=None, **config):
+        self.config = HMMConfig(num_states=num_states, **config)
         self.dtype = dtype
         self.kind = "hmm"
         self.params: HMMParams | None = None
@@ -131,6 +135,8 @@ class GaussianHMM(MotionModel):
 
         start = time.perf_counter()
         seqs = check_sequences(sequences)
+        if self.config.centre:
+            seqs = [centre_on_observed(s)[0] for s in seqs]
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
@@ -151,7 +157,7 @@ class GaussianHMM(MotionModel):
 
     def _batch(self, sequences, observed=None):
         self._require_fitted()
-        return _prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype)
+        return _prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.config.centre)
 
     def _theta_batch(self, n: int) -> SequenceParams:
         p = self.params
@@ -166,7 +172,7 @@ class GaussianHMM(MotionModel):
     def score(self, sequences, *, adapt: bool = True, num_samples: int = 0, key=None) -> Score:
         """Per-frame log-likelihood :math:`\\log P(X_n)/T_n` (``adapt``/``num_samples``/``key`` are accepted and
         ignored, for API parity with :class:`~posehmm.models.hhmm.HHMM`)."""
-        _, x, mask, o, lengths = self._batch(sequences)
+        _, x, mask, o, lengths, _ = self._batch(sequences)
         ll = batch_log_likelihood(_as_hyper(self.params), self._theta_batch(x.shape[0]), x, mask, o)
         return _make_score(ll, lengths)
 
@@ -183,11 +189,11 @@ class GaussianHMM(MotionModel):
         if observed is None:
             raise InvalidValueError("reconstruct needs an observed mask (T, D)")
         single = isinstance(x, np.ndarray | jax.Array) and np.ndim(x) == 2
-        _, xb, mask, o, lengths = self._batch([x] if single else x, [observed] if single else observed)
+        _, xb, mask, o, lengths, offsets = self._batch([x] if single else x, [observed] if single else observed)
         theta = self._theta_batch(xb.shape[0])
         out = np.asarray(_batch_impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
-        rec = [out[i, : int(t)] for i, t in enumerate(lengths)]
+        rec = [out[i, : int(t)] + (0.0 if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
         return rec[0] if single else rec
 
     def to_file(self) -> tuple[dict, dict]:

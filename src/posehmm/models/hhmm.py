@@ -36,7 +36,7 @@ from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
 from ..learn.map_em import map_em
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
-from .base import FitInfo, MotionModel, Samples, Score, _make_score, iteration_bar
+from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
 
 __all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "sample_theta", "sample_sequences",
            "batch_log_likelihood"]
@@ -145,8 +145,11 @@ def _clean_missing(x, observed, name: str):
     return np.where(o, a, 0.0), o
 
 
-def _prepare(sequences, observed, emission_dim: int, dtype):
-    """Validate and pad ``sequences`` (and per-sequence ``observed`` masks, default all True)."""
+def _prepare(sequences, observed, emission_dim: int, dtype, centre: bool = False):
+    """Validate and pad ``sequences`` (and per-sequence ``observed`` masks, default all True):
+    ``(seqs, x, mask, observed, lengths, offsets)``. With ``centre`` every sequence is first
+    centred on its observed entries (:func:`~posehmm.models.base.centre_on_observed`) and
+    ``offsets`` holds the ``(D,)`` means removed (else it is None)."""
     if observed is None:
         seqs = check_sequences(sequences, emission_dim=emission_dim)
         obs = [np.ones(s.shape, bool) for s in seqs]
@@ -159,8 +162,12 @@ def _prepare(sequences, observed, emission_dim: int, dtype):
         pairs = [_clean_missing(s, o, f"sequences[{n}]") for n, (s, o) in enumerate(zip(sequences, observed))]
         seqs = check_sequences([p[0] for p in pairs], emission_dim=emission_dim)
         obs = [p[1] for p in pairs]
+    offsets = None
+    if centre:
+        pairs = [centre_on_observed(s, o) for s, o in zip(seqs, obs)]
+        seqs, offsets = [p[0] for p in pairs], [p[1] for p in pairs]
     x, mask, lengths = prepare_batch(seqs, dtype)
-    return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths
+    return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths, offsets
 
 
 def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
@@ -276,6 +283,8 @@ class HHMM(MotionModel):
             callback: ``callback(iteration, objective)`` after every outer iteration.
             progress: show a progress bar of the outer iterations on stderr.
         """
+        if self.config.centre:
+            sequences = [centre_on_observed(s)[0] for s in check_sequences(sequences)]
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
@@ -288,9 +297,10 @@ class HHMM(MotionModel):
     # -- using a fitted model ----------------------------------------------------------------------
 
     def _batch(self, sequences, observed=None):
-        """Validated, padded ``(seqs, x, mask, observed, lengths)``; ``observed`` is all True when not given."""
+        """Validated, padded ``(seqs, x, mask, observed, lengths, offsets)``; ``observed`` is all True
+        when not given; centred on the observed entries when ``config.centre``."""
         self._require_fitted()
-        return _prepare(sequences, observed, self.hyper.emission_dim, self._dtype())
+        return _prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.config.centre)
 
     def _theta_batch(self, n: int, theta: SequenceParams | None = None) -> SequenceParams:
         pm = self.prior_theta() if theta is None else theta
@@ -323,13 +333,13 @@ class HHMM(MotionModel):
         Returns:
             :class:`SequenceParams` with ``(Q, Q)`` and ``(Q, D)`` leaves.
         """
-        _, xb, mask, o, _ = self._batch([x], None if observed is None else [observed])
+        _, xb, mask, o, _, _ = self._batch([x], None if observed is None else [observed])
         res = self._adapt_batch(xb, mask, o, num_iters)
         return jax.tree_util.tree_map(lambda v: v[0], res.theta)
 
     def adapt_batch(self, sequences, observed=None, *, num_iters: int | None = None) -> SequenceParams:
         """:meth:`adapt` for a list of sequences at once: ``(N, Q, Q)``, ``(N, Q, D)``."""
-        _, xb, mask, o, _ = self._batch(sequences, observed)
+        _, xb, mask, o, _, _ = self._batch(sequences, observed)
         return self._adapt_batch(xb, mask, o, num_iters).theta
 
     def score(self, sequences, *, adapt: bool = True, num_samples: int = 0, key=None) -> Score:
@@ -347,7 +357,7 @@ class HHMM(MotionModel):
         Returns:
             :class:`Score`.
         """
-        seqs, x, mask, o, lengths = self._batch(sequences)
+        seqs, x, mask, o, lengths, _ = self._batch(sequences)
         n = x.shape[0]
         if num_samples:
             if key is None:
@@ -397,11 +407,11 @@ class HHMM(MotionModel):
         if observed is None:
             raise InvalidValueError("reconstruct needs an observed mask (T, D)")
         single = isinstance(x, np.ndarray | jax.Array) and np.ndim(x) == 2
-        _, xb, mask, o, lengths = self._batch([x] if single else x, [observed] if single else observed)
+        _, xb, mask, o, lengths, offsets = self._batch([x] if single else x, [observed] if single else observed)
         theta = self._adapt_batch(xb, mask, o, None).theta if adapt else self._theta_batch(xb.shape[0])
         out = np.asarray(_batch_impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
-        rec = [out[i, : int(t)] for i, t in enumerate(lengths)]
+        rec = [out[i, : int(t)] + (0.0 if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
         return rec[0] if single else rec
 
     # -- files -------------------------------------------------------------------------------------
@@ -494,6 +504,8 @@ class AdversarialHHMM(HHMM):
             if callback is not None:
                 callback(epoch, row["d_loss"])
 
+        if self.config.centre:
+            sequences = [centre_on_observed(s)[0] for s in check_sequences(sequences)]
         hyper, info = fit_adversarial(list(sequences), start, seed=seed, num_states=q,
                                       discriminator=self.discriminator, epochs=self.epochs,
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,

@@ -1,0 +1,232 @@
+"""Leave-one-subject-out (LOSO) evaluation: does a model carry over to a person it has never seen?
+
+For each action, every subject in turn is held out. The models train on the other subjects'
+trials, except the last trial of each training subject that has several, which is kept back as
+a **same-subject** test. The held-out subject's trials are the **cross-subject** test. The
+preprocessing pipeline is fitted on the training trials only.
+
+Every test window hides one body part (left leg, right arm) for the first half of its frames; the
+imputation is scored by PCC, MSE (z-units), ``rmse_deg`` (the hidden joint angles' RMSE in
+degrees, after undoing the z-scoring, so it does not depend on the scaling) and the number of
+hidden channel tracks predicted as a constant (a collapsed posterior). Tables report same- and
+cross-subject results apart, per body part and averaged over parts, folds and seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import registry
+from ..errors import InvalidValueError
+from ..runtime import require_x64
+from .protocol import evaluate_reconstruction
+
+__all__ = ["Fold", "LosoConfig", "loso_folds", "run_loso", "loso_tables", "PARTS"]
+
+PARTS = ("left_leg", "right_arm")
+METRICS = ("pcc", "mse", "rmse_deg", "num_constant_prediction_channels")
+
+
+def subject_of(trial: str) -> str:
+    """The CMU subject of a trial id (``"35_01"`` -> ``"35"``)."""
+    return str(trial).split("_")[0]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One LOSO fold: train on ``train``, test on ``same_subject`` and ``cross_subject`` trials."""
+
+    action: str
+    held_out: str
+    train: tuple[str, ...]
+    same_subject: tuple[str, ...]
+    cross_subject: tuple[str, ...]
+
+
+def loso_folds(action: str, trials: Sequence[str]) -> list[Fold]:
+    """The folds of one action over the given trial ids (none with fewer than two subjects)."""
+    by_subject: dict[str, list[str]] = {}
+    for t in sorted(set(trials)):
+        by_subject.setdefault(subject_of(t), []).append(t)
+    if len(by_subject) < 2:
+        return []
+    folds = []
+    for held in by_subject:
+        others = {s: ts for s, ts in by_subject.items() if s != held}
+        same = tuple(ts[-1] for ts in others.values() if len(ts) > 1)
+        train = tuple(t for ts in others.values() for t in ts if t not in same)
+        folds.append(Fold(action, held, train, same, tuple(by_subject[held])))
+    return folds
+
+
+@dataclass
+class LosoConfig:
+    """Settings of :func:`run_loso` (recorded in its results)."""
+
+    actions: tuple[str, ...] = ("walking", "running", "boxing")
+    methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a")
+    num_states: int = 10
+    seeds: tuple[int, ...] = (0,)
+    window: int = 60
+    train_stride: int = 10
+    test_stride: int = 30
+    adversarial_epochs: int = 30
+    centre: tuple[bool, ...] = (False, True)
+    """Run each HMM-family method without and with per-sequence centring (``centre`` option)."""
+
+    def validate(self) -> None:
+        self.methods = tuple(registry.canonical(m) for m in self.methods)
+        if int(self.num_states) < 2 or not self.seeds or int(self.adversarial_epochs) < 1:
+            raise InvalidValueError("LOSO needs num_states >= 2, at least one seed and adversarial_epochs >= 1")
+        if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
+            raise InvalidValueError(f"window must be >= 7 and strides >= 1, got {self.window}, "
+                                    f"{self.train_stride}, {self.test_stride}")
+
+
+def _windows(pipeline, motions, stride: int) -> list[np.ndarray]:
+    from dataclasses import replace
+
+    pipe = replace(pipeline, config=replace(pipeline.config, stride=stride))
+    return [w for m in motions for w in pipe.transform_many([m])]
+
+
+def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str], None] | None = None) -> dict:
+    """Run the LOSO protocol on the CMU actions under ``data_dir``; returns a JSON-ready dict.
+
+    ``results["runs"]`` holds one record per (action, fold, method, seed) with, per body part and
+    per test group (``same_subject``, ``cross_subject``), the scores of
+    :func:`~posehmm.experiments.protocol.evaluate_reconstruction` (``pcc``, ``mse``,
+    ``rmse_deg``, ``num_constant_prediction_channels``, ``num_sequences``);
+    ``results["summary"]`` their means (see :func:`loso_tables`).
+    """
+    from ..data.preprocess import Pipeline
+    from ..datasets import load_cmu, resolve_root
+    from .reproduce import fit_method
+
+    require_x64("run_loso")
+    cfg = config or LosoConfig()
+    cfg.validate()
+    log = log or (lambda s: None)
+    root = resolve_root(data_dir)
+    t_start = time.perf_counter()
+    runs, folds_out = [], []
+    for action in cfg.actions:
+        motions = load_cmu(action, root=root, strict=False)
+        by_trial = {m.meta["trial"]: m for m in motions}
+        folds = loso_folds(action, list(by_trial))
+        if not folds:
+            log(f"[{action}] fewer than two subjects found: no LOSO fold")
+            continue
+        for fold in folds:
+            if not fold.train:
+                continue
+            train_m = [by_trial[t] for t in fold.train]
+            pipeline = Pipeline.fit(train_m, window=cfg.window, stride=cfg.test_stride)
+            train = _windows(pipeline, train_m, cfg.train_stride)
+            tests = {"same_subject": _windows(pipeline, [by_trial[t] for t in fold.same_subject], cfg.test_stride),
+                     "cross_subject": _windows(pipeline, [by_trial[t] for t in fold.cross_subject], cfg.test_stride)}
+            groups = pipeline.channel_groups()
+            deg = pipeline.degrees_per_unit()
+            folds_out.append({**asdict(fold), "num_train_windows": len(train),
+                              **{f"num_{k}_windows": len(v) for k, v in tests.items()}})
+            log(f"[{action}] hold out subject {fold.held_out}: train {', '.join(fold.train)} ({len(train)} windows); "
+                f"same-subject {', '.join(fold.same_subject) or '-'} ({len(tests['same_subject'])}), "
+                f"cross-subject {', '.join(fold.cross_subject)} ({len(tests['cross_subject'])})")
+            variants = [(m, c) for m in cfg.methods for c in cfg.centre
+                        if not c or registry.info(m).uses_states]
+            for method, centre in variants:
+                for seed in cfg.seeds:
+                    t0 = time.perf_counter()
+                    model = fit_method(method, cfg.num_states, train, seed, adversarial_epochs=cfg.adversarial_epochs,
+                                       centre=centre)
+                    name = f"{method}+centre" if centre else method
+                    rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
+                           "fit_seconds": time.perf_counter() - t0, "parts": {}}
+                    for part in PARTS:
+                        idx = groups.get(part, [])
+                        if not idx:
+                            continue
+                        rec["parts"][part] = {}
+                        for group, seqs in tests.items():
+                            if seqs:
+                                r = evaluate_reconstruction(model, seqs, idx, degrees_per_unit=deg)
+                                rec["parts"][part][group] = {k: r[k] for k in (*METRICS, "num_sequences")}
+                    runs.append(rec)
+                    cross = [v["cross_subject"]["pcc"] for v in rec["parts"].values() if "cross_subject" in v]
+                    same = [v["same_subject"]["pcc"] for v in rec["parts"].values() if "same_subject" in v]
+                    log(f"[{action}] -{fold.held_out} {name:14s} seed={seed}: PCC same "
+                        f"{np.mean(same) if same else float('nan'):.3f}, cross "
+                        f"{np.mean(cross) if cross else float('nan'):.3f} ({rec['fit_seconds']:.1f} s)")
+    results = {"config": asdict(cfg), "folds": folds_out, "runs": runs, "seconds": time.perf_counter() - t_start}
+    results["summary"] = summarise(runs)
+    return results
+
+
+def summarise(runs: list[dict]) -> dict:
+    """``summary[action][method][group][part]`` = mean of each metric over folds and seeds (the
+    constant-track count summed), with ``part = "mean"`` the mean over parts."""
+    acc: dict = {}
+    for r in runs:
+        for part, groups in r["parts"].items():
+            for group, scores in groups.items():
+                cell = acc.setdefault(r["action"], {}).setdefault(r["method"], {}).setdefault(group, {})
+                cell.setdefault(part, []).append(scores)
+    out: dict = {}
+    for action, methods in acc.items():
+        for method, groups in methods.items():
+            for group, parts in groups.items():
+                row = {}
+                for part, items in parts.items():
+                    row[part] = {k: float(np.sum([s[k] for s in items])) if k == "num_constant_prediction_channels"
+                                 else float(np.nanmean([s[k] for s in items])) for k in METRICS}
+                row["mean"] = {k: float(np.sum([row[p][k] for p in parts])) if k == "num_constant_prediction_channels"
+                               else float(np.mean([row[p][k] for p in parts])) for k in METRICS}
+                out.setdefault(action, {}).setdefault(method, {})[group] = row
+    return out
+
+
+def loso_tables(results: dict) -> str:
+    """Markdown: per action, one row per method and test group, PCC / MSE / rmse_deg / constant
+    tracks for each body part and their mean."""
+    from .reproduce import label
+
+    lines = ["# posehmm leave-one-subject-out", "",
+             "Train on all subjects but one; test on the held-out subject (cross-subject) and on held-out "
+             "trials of the training subjects (same-subject). First half of each test window hidden. "
+             "Cells: PCC / MSE (z-units) / RMSE (degrees) / hidden tracks predicted as a constant; means over "
+             f"folds and seeds ({results['config']['num_states']} states, seeds {results['config']['seeds']}).", ""]
+    for action, methods in results["summary"].items():
+        folds = [f for f in results["folds"] if f["action"] == action]
+        lines += [f"## {action}", "",
+                  "Folds: " + "; ".join(f"-{f['held_out']}: train {f['num_train_windows']}, same "
+                                        f"{f['num_same_subject_windows']}, cross {f['num_cross_subject_windows']} "
+                                        "windows" for f in folds), ""]
+        head = ["method", "test"] + [*PARTS, "mean"]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for method, groups in methods.items():
+            for group in ("same_subject", "cross_subject"):
+                if group not in groups:
+                    continue
+                row = groups[group]
+                cells = [f"{row[p]['pcc']:.3f} / {row[p]['mse']:.3f} / {row[p]['rmse_deg']:.2f} / "
+                         f"{int(row[p]['num_constant_prediction_channels'])}" if p in row else "–"
+                         for p in (*PARTS, "mean")]
+                lines.append("| " + " | ".join([label(method), group.replace("_", "-"), *cells]) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_loso(out: Path, results: dict) -> None:
+    """``tables_loso.md`` and ``loso.json`` in the folder ``out`` (atomically each)."""
+    import json
+
+    from .._files import atomic_write_text
+    from .protocol import json_safe
+
+    atomic_write_text(Path(out) / "tables_loso.md", loso_tables(results))
+    atomic_write_text(Path(out) / "loso.json", json.dumps(json_safe(results), indent=1, allow_nan=False) + "\n")
