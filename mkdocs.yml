@@ -23,6 +23,7 @@ extra_css:
 nav:
   - Home: index.md
   - Architecture: architecture.md
+  - Cross-subject generalisation: cross_subject.md
   - API reference:
       - Foundation: api/foundation.md
       - Parameters: api/params.md

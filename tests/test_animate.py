@@ -137,3 +137,40 @@ def test_failed_write_leaves_nothing_and_keeps_an_old_file(tmp_path, monkeypatch
         animate_positions(pos, parents, out, key_frames=2, dpi=20)
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]  # no temporary file left
+
+
+def _orange(img) -> int:
+    """Pixels close to matplotlib's C1 orange (255, 127, 14)."""
+    return int((np.abs(img - np.array([255, 127, 14])).sum(axis=-1) < 60).sum())
+
+
+def test_highlighted_bones_are_drawn_in_another_colour(tmp_path):
+    pos, parents = _pendulum()
+    plain = animate_positions([pos, pos], [parents, parents], tmp_path / "a.png", key_frames=2)
+    marked = animate_positions([pos, pos], [parents, parents], tmp_path / "b.png", key_frames=2,
+                               highlight=[None, [2]])              # the bone ending at joint 2, second figure only
+    a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
+    b = np.asarray(Image.open(marked).convert("RGB"), dtype=np.int16)
+    assert _orange(a) == 0 and _orange(b) > 20
+    top, bottom = b[: b.shape[0] // 2], b[b.shape[0] // 2:]      # one row per sequence in a strip
+    assert _orange(top) == 0 and _orange(bottom) > 20
+
+
+def test_reconstruction_figure(tmp_path):
+    from posehmm.viz.reconstruction import plot_reconstruction
+
+    rng = np.random.default_rng(0)
+    true = rng.normal(size=(40, 4))
+    hidden = np.zeros((40, 4), bool)
+    hidden[:20, 1:3] = True
+    pred = np.where(hidden, 0.0, true)
+    out = plot_reconstruction([(true, pred, hidden)] * 2, tmp_path / "rec.png", channel_names=list("abcd"),
+                              frame_rate=30.0, titles=["w0", "w1"])
+    with Image.open(out) as im:
+        w, h = im.size
+    assert w >= 1.2 * h > 0                                    # two columns (hidden channels), two rows
+    svg = plot_reconstruction([(true, pred, hidden)], tmp_path / "rec.svg", max_channels=1)
+    assert svg.read_text().startswith("<?xml") and "<svg" in svg.read_text()
+    with pytest.raises(InvalidValueError, match="use one of"):
+        plot_reconstruction([(true, pred, hidden)], tmp_path / "rec.jpg")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.png", "rec.svg"]

@@ -274,6 +274,10 @@ def test_every_kind_in_every_command(kind, kind_files, tmp_path, capsys):
     rc, out, err = run(capsys, "evaluate", "synthesis", "--model", model, "--num", 3, "--frames", 10, "--json",
                        "--quiet")
     assert rc == 0 and 0 < json.loads(out)["ssim_vs_generated"] <= 1, err
+    if kind == "hhmm-m":                                       # the pictures of a reconstruction
+        rc, out, err = run(capsys, "evaluate", "reconstruction", "--model", model, amc, "--asf", asf, "--hide",
+                           "right_arm", "--plot", tmp_path / "rec.svg", "--animate", tmp_path / "rec.gif", "--quiet")
+        assert rc == 0 and (tmp_path / "rec.svg").stat().st_size > 0 and (tmp_path / "rec.gif").stat().st_size > 0, err
     gen = tmp_path / "gen"
     rc, out, err = run(capsys, "sample", "--model", model, "--num", 2, "--frames", 8, "--out", gen, "--quiet")
     assert rc == 0, err

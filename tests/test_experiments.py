@@ -274,3 +274,23 @@ def test_loso_runs_and_reports_same_and_cross_subject(data_root):
         assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
     text = loso_tables(res)
     assert "| HMM + centring | cross-subject |" in text and "## running" in text
+
+
+@pytest.mark.slow
+def test_collapse_diagnostics_see_a_constant_offset_and_centring_removes_it():
+    from posehmm.experiments.loso import collapse_diagnostics
+    from posehmm.models import HHMM
+
+    rng = np.random.default_rng(5)
+    t = np.arange(40)
+    seqs = [np.stack([np.sin(t / 3 + k), np.cos(t / 3 + k), np.sin(t / 5)], axis=1) + 0.05 * rng.normal(size=(40, 3))
+            for k in range(6)]
+    offset = np.array([0.0, 6.0, 6.0])
+    out = {}
+    for centre in (False, True):
+        model = HHMM(num_states=3, seed=0, max_iter=5, centre=centre).fit(seqs)
+        out[centre] = [collapse_diagnostics(model, [s + c for s in seqs[:2]], [0]) for c in (0.0, offset)]
+    plain, centred = out[False], out[True]
+    assert plain[1]["nearest_state_z"] > 5 * plain[0]["nearest_state_z"]           # the offset is seen ...
+    assert centred[1]["nearest_state_z"] == pytest.approx(centred[0]["nearest_state_z"], rel=1e-6)   # ... and removed
+    assert 1 <= plain[0]["states_used"] <= 3 and plain[0]["num_sequences"] == 2

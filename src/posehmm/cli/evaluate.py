@@ -28,6 +28,10 @@ def register(sub) -> None:
     r.add_argument("--hide-frames", "--frames", dest="hide_frames", default="first-half", choices=("first-half", "all"),
                    help="which frames of each test window are hidden (default first-half; --frames is an old "
                         "spelling)")
+    r.add_argument("--plot", metavar="OUT", help="also draw true vs imputed traces of the hidden channels, the "
+                                                "hidden span shaded, for the first test sequences (.png/.pdf/.svg)")
+    r.add_argument("--animate", metavar="OUT", help="also animate the first test sequence: truth beside the "
+                                                   "reconstruction, the imputed part in orange (.gif/.mp4/.png)")
     r.set_defaults(func=run_reconstruction, x64=True)
 
     lk = evs.add_parser("likelihood", help="per-frame held-out log-likelihood", description=POLICY)
@@ -51,11 +55,18 @@ def _inputs(args) -> list:
 
 def run_reconstruction(args) -> int:
     from ..errors import InvalidValueError
-    from ..experiments.protocol import evaluate_reconstruction
+    from ..experiments.protocol import evaluate_reconstruction, reconstruct_hidden
+    from ..viz.animate import FORMATS
+    from ..viz.reconstruction import FIGURE_FORMATS
     from ._common import Stages, load_model, model_sequences, report
+    from ._options import check_output
 
     check_json_output(args, _inputs(args))
-    with Stages("evaluate reconstruction", ["load model", "read files", "reconstruct"], args.quiet) as stages:
+    for flag, path, suffixes in (("--plot", args.plot, FIGURE_FORMATS), ("--animate", args.animate, FORMATS)):
+        if path is not None:
+            check_output(flag, path, suffixes=suffixes, inputs=_inputs(args), force=args.force)
+    steps = ["load model", "read files", "reconstruct"] + (["draw"] if args.plot or args.animate else [])
+    with Stages("evaluate reconstruction", steps, args.quiet) as stages:
         stages.step("load model")
         model, pipeline = load_model(args.model)
         groups = pipeline.channel_groups()
@@ -68,12 +79,38 @@ def run_reconstruction(args) -> int:
         stages.step("reconstruct")
         res = evaluate_reconstruction(model, seqs, idx, frames=args.hide_frames, emission_dim=model.emission_dim,
                                       degrees_per_unit=pipeline.degrees_per_unit())
+        if args.plot or args.animate:
+            stages.step("draw")
+            triplets = reconstruct_hidden(model, seqs[:4], idx, frames=args.hide_frames)
+            _draw(args, model, pipeline, triplets, idx)
     res.update({"model": args.model, "files": list(args.files), "hide": args.hide, "frames": args.hide_frames,
                 "hidden_channels": [pipeline.feature_names[i] for i in idx]})
     report(args.json, res, f"reconstruction of {args.hide}: PCC {res['pcc']:.4f} ± {res['pcc_std']:.4f}, "
                            f"MSE {res['mse']:.4f} ± {res['mse_std']:.4f}, RMSE {res['rmse_deg']:.2f} deg over "
                            f"{len(seqs)} sequences")
     return 0
+
+
+def _draw(args, model, pipeline, triplets, idx) -> None:
+    from ..data.io import skeleton_from_record
+    from ..viz.reconstruction import plot_reconstruction
+
+    if args.plot:
+        plot_reconstruction(triplets, args.plot, channel_names=pipeline.feature_names, frame_rate=pipeline.frame_rate,
+                            titles=[f"window {i}" for i in range(len(triplets))])
+    if args.animate:
+        from ..errors import InvalidValueError
+        from ..viz.animate import animate_motions
+
+        skeleton = skeleton_from_record((model.data_info or {}).get("skeleton"))
+        if skeleton is None:
+            raise InvalidValueError(f"--animate needs the training skeleton, which {args.model} does not store")
+        true, pred, _ = triplets[0]
+        joints = {pipeline.channel_names[pipeline.kept[i]].rsplit("_", 1)[0] for i in idx}
+        motions = [pipeline.inverse(a, skeleton=skeleton, source=title)
+                   for a, title in ((true, "truth"), (pred, f"imputed {args.hide}"))]
+        animate_motions(motions, args.animate, fps=pipeline.frame_rate, titles=[m.source for m in motions],
+                        highlight=[None, joints], progress=not args.quiet)
 
 
 def run_likelihood(args) -> int:

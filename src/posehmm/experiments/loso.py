@@ -230,3 +230,50 @@ def write_loso(out: Path, results: dict) -> None:
 
     atomic_write_text(Path(out) / "tables_loso.md", loso_tables(results))
     atomic_write_text(Path(out) / "loso.json", json.dumps(json_safe(results), indent=1, allow_nan=False) + "\n")
+
+
+def collapse_diagnostics(model, sequences, channel_idx, *, frames: str = "first-half") -> dict:
+    """Why an imputation goes flat: how the hidden-part posterior of an HHMM behaves on ``sequences``.
+
+    For every sequence the part ``channel_idx`` is hidden as in the protocol, ``theta_n`` is
+    MAP-adapted to the rest, and the posterior over states on the hidden frames is measured.
+    With ``model.config.centre`` the data are centred as the model sees them.
+
+    Returns means over sequences of:
+
+    * ``states_used``: states holding more than 5 % of the hidden frames' posterior mass;
+    * ``max_posterior``: the mean over hidden frames of :math:`\\max_q \\gamma_t(q)`;
+    * ``nearest_state_z``: over observed frames, the RMS over observed channels of
+      :math:`(x_{td} - \\mu_{0,qd}) / \\sigma_{qd}` for the nearest prior state mean (how far the
+      data sit from every state before adaptation);
+    * ``adaptation_shift``: the RMS of :math:`(\\mu_{n,qd} - \\mu_{0,qd}) / s_{0,qd}` over the
+      states and observed channels (how far MAP-EM moves the means from their start).
+    """
+    import jax.numpy as jnp
+
+    from ..hmm import posteriors
+    from ..metrics.reconstruction import hide_mask
+    from ..models.base import centre_on_observed
+
+    rows = []
+    hyper = model.hyper
+    mu0, s0 = np.asarray(hyper.prior_means), np.exp(np.asarray(hyper.prior_log_scale))
+    sigma = np.exp(np.asarray(hyper.log_sigma))
+    for x in sequences:
+        x = np.asarray(x, np.float64)
+        hidden = hide_mask(x.shape[0], x.shape[1], list(channel_idx), frames=frames)
+        obs = ~hidden
+        xc = centre_on_observed(x, obs)[0] if model.config.centre else np.where(obs, x, 0.0)
+        theta = model.adapt(np.where(obs, x, 0.0), obs)
+        post = posteriors(model.hmm_params(theta), jnp.asarray(xc), observed=jnp.asarray(obs))
+        gamma = np.asarray(post.smoothed_probs)
+        rows_h = hidden.any(axis=1)
+        mass = gamma[rows_h].sum(axis=0) / max(rows_h.sum(), 1)
+        cols = obs.all(axis=0)
+        full = obs.all(axis=1)
+        z = (xc[full][:, None, cols] - mu0[None, :, cols]) / sigma[None, :, cols]       # (T, Q, D_obs)
+        nearest = np.sqrt((z ** 2).mean(axis=2)).min(axis=1)
+        shift = (np.asarray(theta.means)[:, cols] - mu0[:, cols]) / s0[:, cols]
+        rows.append({"states_used": int((mass > 0.05).sum()), "max_posterior": float(gamma[rows_h].max(axis=1).mean()),
+                     "nearest_state_z": float(nearest.mean()), "adaptation_shift": float(np.sqrt((shift ** 2).mean()))})
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]} | {"num_sequences": len(rows)}

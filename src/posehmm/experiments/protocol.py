@@ -16,7 +16,7 @@ from ..errors import InvalidValueError, ShapeError
 from ..metrics.reconstruction import hide_mask, reconstruction_scores
 from ..metrics.synthesis import synthesis_scores
 
-__all__ = ["evaluate_reconstruction", "evaluate_likelihood", "evaluate_synthesis", "sample_arrays",
+__all__ = ["evaluate_reconstruction", "reconstruct_hidden", "evaluate_likelihood", "evaluate_synthesis", "sample_arrays",
            "json_safe"]
 
 
@@ -59,18 +59,26 @@ def evaluate_reconstruction(model, sequences: Sequence[np.ndarray], channel_idx:
         bad = [i for i in idx if not 0 <= int(i) < len(seqs)]
         if bad:
             raise InvalidValueError(f"reconstruction: subset {name!r} has indices {bad} outside 0..{len(seqs) - 1}")
-    triplets = []
-    for x in seqs:
-        hidden = hide_mask(x.shape[0], x.shape[1], list(channel_idx), frames=frames)
-        observed = ~hidden
-        x_in = np.where(observed, x, 0.0)
-        pred = np.asarray(model.reconstruct(x_in, observed), dtype=np.float64)
-        triplets.append((x, pred, hidden))
+    triplets = reconstruct_hidden(model, seqs, channel_idx, frames=frames)
     out = reconstruction_scores(triplets, degrees_per_unit=degrees_per_unit)
     if subsets:
         out["subsets"] = {name: reconstruction_scores([triplets[int(i)] for i in idx], degrees_per_unit=degrees_per_unit)
                           for name, idx in subsets.items() if len(idx)}
     return out
+
+
+def reconstruct_hidden(model, sequences: Sequence[np.ndarray], channel_idx: Sequence[int], *,
+                       frames: str = "first-half") -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(true, imputed, hidden)`` per sequence: ``channel_idx`` hidden for ``frames`` and imputed by
+    ``model.reconstruct`` from what remains (what :func:`evaluate_reconstruction` scores)."""
+    triplets = []
+    for x in sequences:
+        x = np.asarray(x, dtype=np.float64)
+        hidden = hide_mask(x.shape[0], x.shape[1], list(channel_idx), frames=frames)
+        observed = ~hidden
+        pred = np.asarray(model.reconstruct(np.where(observed, x, 0.0), observed), dtype=np.float64)
+        triplets.append((x, pred, hidden))
+    return triplets
 
 
 def evaluate_likelihood(model, sequences: Sequence[np.ndarray], *, emission_dim: int | None = None) -> dict:

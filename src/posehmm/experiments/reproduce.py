@@ -34,7 +34,7 @@ import numpy as np
 from .. import registry
 from ..errors import InvalidValueError
 from ..runtime import require_x64
-from .protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe
+from .protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe, reconstruct_hidden
 
 __all__ = ["SPLITS", "PAPER", "ReproduceConfig", "reproduce", "fit_method"]
 
@@ -458,6 +458,21 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                 act["animation"] = f"generated_{a}.gif"
             except Exception as exc:  # noqa: BLE001 - an animation failure must not lose the numbers
                 act["animation_error"] = f"{type(exc).__name__}: {exc}"
+        best = [r for r in act["runs"] if r.get("_model") is not None and r["states"] == table_q]
+        if best and groups.get("left_leg"):
+            try:
+                from ..viz.reconstruction import plot_reconstruction
+
+                idx = groups["left_leg"]
+                cross_set = set((subsets or {}).get("cross_subject", []))
+                order = sorted(range(len(test)), key=lambda i: i not in cross_set)[:4]   # cross-subject first
+                plot_reconstruction(reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx),
+                                    out / f"reconstruction_{a}.png", channel_names=pipeline.feature_names,
+                                    frame_rate=pipeline.frame_rate,
+                                    titles=[("cross-subject " if i in cross_set else "") + f"window {i}" for i in order])
+                act["reconstruction_figure"] = f"reconstruction_{a}.png"
+            except Exception as exc:  # noqa: BLE001 - a figure failure must not lose the numbers
+                act["reconstruction_figure_error"] = f"{type(exc).__name__}: {exc}"
         for r in act["runs"]:
             r.pop("_model", None)
         results["actions"][a] = act

@@ -1,13 +1,14 @@
 """Visualisation (matplotlib, imported lazily inside the functions).
 
 * :mod:`posehmm.viz.animate`: stick-figure animations (GIF/MP4) and key-frame strips (PNG).
+* :mod:`posehmm.viz.reconstruction`: true and imputed traces of a reconstruction (PNG/PDF/SVG).
 """
 
 from __future__ import annotations
 
 import importlib
 
-__all__ = ["animate"]
+__all__ = ["animate", "reconstruction"]
 
 
 def __getattr__(name: str):

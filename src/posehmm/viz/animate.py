@@ -56,7 +56,7 @@ def motion_positions(motion, skeleton=None) -> tuple[np.ndarray, np.ndarray | No
 def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Sequence[str] | None = None,
                       max_frames: int | None = None, key_frames: int = 6, dpi: int = 72,
                       panel_size: float = 3.2, azim: float | None = None, elev: float = 10.0,
-                      follow: bool = False, progress: bool = False) -> Path:
+                      follow: bool = False, progress: bool = False, highlight=None) -> Path:
     """Animate one or more sequences of joint positions side by side.
 
     Args:
@@ -77,6 +77,8 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
             instead of fixed world axes.
         dpi: resolution, in dots per inch (20 to 1200).
         progress: a progress bar of the written frames on stderr.
+        highlight: optional, per sequence, joint indices (or None) whose bones (the bone ending at
+            the joint) are drawn in another colour, e.g. an imputed body part.
 
     Returns:
         ``out`` as a Path (written atomically: a temporary file in the same folder, then
@@ -158,6 +160,9 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         (points,) = ax.plot([], [], "o", color="C3", ms=2.5)
         return bones, points
 
+    marked = [set() if highlight is None or highlight[i] is None else {int(j) for j in highlight[i]}
+              for i in range(n)]
+
     def show(artists, i, t):
         bones, points = artists
         frame = views[i][0][min(t, views[i][0].shape[0] - 1)]
@@ -165,6 +170,8 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         if q is not None:
             child = np.flatnonzero(q >= 0)
             bones.set_segments(np.stack([frame[q[child]], frame[child]], axis=1))
+            if marked[i]:
+                bones.set_color(["C1" if int(c) in marked[i] else "C0" for c in child])
         points.set_data(frame[:, 0], frame[:, 1])
 
     def name(i):
@@ -243,7 +250,7 @@ def _limits(views) -> list[tuple[tuple[float, float], tuple[float, float]]]:
 
 
 def animate_motions(motions, out, *, skeletons=None, fps: float = 30.0, max_frames: int | None = None,
-                    titles: Sequence[str] | None = None, **kwargs) -> Path:
+                    titles: Sequence[str] | None = None, highlight=None, **kwargs) -> Path:
     """Animate :class:`~posehmm.data.motion.Motion` values by forward kinematics.
 
     Each motion is subsampled by the integer factor ``round(frame_rate / fps)`` (no
@@ -253,6 +260,7 @@ def animate_motions(motions, out, *, skeletons=None, fps: float = 30.0, max_fram
     Args:
         motions: one Motion or a list.
         skeletons: optional skeleton per motion (default each motion's own).
+        highlight: optional, per motion, joint names (or None) drawn in another colour.
     """
     from ..data.motion import Motion
 
@@ -262,9 +270,12 @@ def animate_motions(motions, out, *, skeletons=None, fps: float = 30.0, max_fram
     sks = [None] * len(ms) if skeletons is None else list(skeletons)
     if len(sks) != len(ms):
         raise ShapeError(f"got {len(ms)} motions but {len(sks)} skeletons")
-    pos, par = [], []
-    for m, sk in zip(ms, sks):
+    pos, par, marks = [], [], []
+    for i, (m, sk) in enumerate(zip(ms, sks)):
         p, q = motion_positions(m, sk)
+        names = highlight[i] if highlight is not None else None
+        joints = list(getattr(sk if sk is not None else m.skeleton, "joint_names", []))
+        marks.append(None if not names else [joints.index(j) for j in names if j in joints])
         step = max(1, int(round(m.frame_rate / fps)))
         pos.append(p[::step])
         par.append(q)
@@ -272,4 +283,5 @@ def animate_motions(motions, out, *, skeletons=None, fps: float = 30.0, max_fram
     if titles is None:
         titles = [(m.source.split(":", 1)[-1] if m.source.startswith("synthetic:") else Path(m.source).name)
                   if m.source else f"motion {i}" for i, m in enumerate(ms)]
-    return animate_positions(pos, par, out, fps=out_fps, titles=titles, max_frames=max_frames, **kwargs)
+    return animate_positions(pos, par, out, fps=out_fps, titles=titles, max_frames=max_frames,
+                             highlight=marks if highlight is not None else None, **kwargs)

@@ -1,0 +1,78 @@
+"""Pictures of a missing-body-part reconstruction: true and imputed traces, the hidden span shaded.
+
+Matplotlib is imported inside the function (Agg canvas, no pyplot state); the file is written
+atomically. ``.png`` is raster, ``.pdf``/``.svg`` vector.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .._files import atomic_path
+from ..errors import InvalidValueError
+
+__all__ = ["plot_reconstruction", "FIGURE_FORMATS"]
+
+FIGURE_FORMATS = (".png", ".pdf", ".svg")
+
+
+def plot_reconstruction(triplets, out, *, channel_names: Sequence[str] | None = None,
+                        titles: Sequence[str] | None = None, frame_rate: float | None = None,
+                        max_sequences: int = 4, max_channels: int = 6, dpi: int = 150) -> Path:
+    """One row per test sequence, one column per hidden channel: true (black) and imputed (orange)
+    traces, the hidden frames shaded.
+
+    Args:
+        triplets: ``(true, pred, hidden)`` per sequence, each ``(T, D)`` (as scored by
+            :func:`posehmm.metrics.reconstruction.reconstruction_scores`).
+        out: ``.png``, ``.pdf`` or ``.svg``.
+        channel_names: ``D`` names for the column titles.
+        titles: one label per sequence (row).
+        frame_rate: label the time axis in seconds (else frames).
+        max_sequences, max_channels: the first sequences, and the hidden channels that vary most.
+    """
+    out = Path(out)
+    if out.suffix.lower() not in FIGURE_FORMATS:
+        raise InvalidValueError(f"{out}: use one of {', '.join(FIGURE_FORMATS)}")
+    triplets = list(triplets)[: max(1, int(max_sequences))]
+    if not triplets:
+        raise InvalidValueError("plot_reconstruction needs at least one (true, pred, hidden) triple")
+    true0, _, hidden0 = (np.asarray(a) for a in triplets[0])
+    cols = np.flatnonzero(np.asarray(hidden0, bool).any(axis=0))
+    if cols.size == 0:
+        raise InvalidValueError("the first sequence hides no channel")
+    spread = np.asarray(true0, np.float64)[:, cols].std(axis=0)
+    cols = cols[np.argsort(-spread, kind="stable")[: max(1, int(max_channels))]]
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = len(triplets)
+    fig = Figure(figsize=(2.6 * len(cols), 1.9 * rows + 0.4))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, len(cols), squeeze=False, sharex=False)
+    for i, (t, p, h) in enumerate(triplets):
+        t, p, h = np.asarray(t, float), np.asarray(p, float), np.asarray(h, bool)
+        time = np.arange(t.shape[0]) / (frame_rate or 1.0)
+        for j, c in enumerate(cols):
+            ax = axes[i, j]
+            hid = np.flatnonzero(h[:, c])
+            if hid.size:
+                ax.axvspan(time[hid[0]], time[hid[-1]], color="0.9", lw=0, label="hidden")
+            ax.plot(time, t[:, c], color="k", lw=1.2, label="true")
+            ax.plot(time, p[:, c], color="C1", lw=1.2, ls="--", label="imputed")
+            ax.tick_params(labelsize=7)
+            if i == 0:
+                ax.set_title(channel_names[c] if channel_names is not None else f"channel {c}", fontsize=8)
+            if j == 0 and titles is not None:
+                ax.set_ylabel(str(titles[i]), fontsize=7)
+            if i == rows - 1:
+                ax.set_xlabel("s" if frame_rate else "frame", fontsize=7)
+    axes[0, 0].legend(fontsize=6, loc="upper right", frameon=False)
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=out.suffix.lower()[1:])
+    return out
