@@ -84,6 +84,13 @@ def test_existing_outputs_need_force(tmp_path, capsys):
     assert rc == 2 and "not an empty directory" in one_error_line(err) and (full / "x.txt").exists()
 
 
+def test_transform_flags_need_a_kind_that_has_them(tmp_path, capsys):
+    rc, out, err = run(capsys, "fit", "demo", "--scale-floor", "1", "--out", tmp_path / "m.npz")
+    assert rc == 2 and "--scale-floor: only with --centre" in one_error_line(err)
+    rc, out, err = run(capsys, "fit", "demo", "--method", "crbm", "--centre", "--out", tmp_path / "m.npz")
+    assert rc == 2 and "--centre: only for hmm, hhmm-m and hhmm-a" in one_error_line(err)
+
+
 def test_resume_without_a_checkpoint_is_an_error(tmp_path, capsys):
     rc, out, err = run(capsys, "fit", "demo", "--method", "adversarial", "--resume", "--out", tmp_path / "a.npz")
     assert rc == 2 and "no checkpoint" in one_error_line(err)
@@ -147,6 +154,7 @@ BAD_FLAGS = [
     (["score", "--model", "m.npz", "demo", "--mc", "-1"], "--mc must be >= 0"),
     (["data", "info", "x.amc", "--fps", "nan"], "--fps/--frame-rate must be > 0"),
     (["reproduce", "--data-dir", ".", "--out", "r", "--seeds", "-1"], "--seeds must be >= 0"),
+    (["fit", "demo", "--centre", "--scale-floor", "0", "--out", "m.npz"], "--scale-floor must be > 0"),
 ]
 
 

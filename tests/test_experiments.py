@@ -264,16 +264,16 @@ def test_loso_folds_hold_out_each_subject_and_keep_back_one_trial_per_training_s
 def test_loso_runs_and_reports_same_and_cross_subject(data_root):
     from posehmm.experiments.loso import LosoConfig, loso_tables, run_loso
 
-    cfg = LosoConfig(actions=("running",), methods=("hmm",), num_states=3, centre=(False, True))
+    cfg = LosoConfig(actions=("running",), methods=("hmm",), num_states=3)
     res = run_loso(data_root, cfg)
     assert [f["held_out"] for f in res["folds"]] == ["02", "09", "35"]
     summary = res["summary"]["running"]
-    assert set(summary) == {"hmm", "hmm+centre"}
+    assert set(summary) == {"hmm", "hmm+centre", "hmm+standardise"}
     for variant in summary.values():
         cross = variant["cross_subject"]["mean"]
         assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
     text = loso_tables(res)
-    assert "| HMM + centring | cross-subject |" in text and "## running" in text
+    assert "| HMM + centring | cross-subject |" in text and "| HMM + standardising | same-subject |" in text
 
 
 @pytest.mark.slow

@@ -335,8 +335,16 @@ def test_centred_models_are_equivariant_to_constant_offsets(cls):
     c = np.array([5.0, -3.0, 0.5])
     np.testing.assert_allclose(model.reconstruct(x + c, obs), model.reconstruct(x, obs) + c, atol=1e-9)
     np.testing.assert_allclose(model.score([x + c]).log_likelihood, model.score([x]).log_likelihood, rtol=1e-10)
-    xc, mu = centre_on_observed(x, obs)
-    np.testing.assert_allclose(mu, [x[15:, 0].mean(), x[:, 1].mean(), x[:, 2].mean()], rtol=1e-12)
-    assert np.all(xc[:15, 0] == 0) and np.allclose(xc[obs].reshape(-1), (x - mu)[obs].reshape(-1))
+    xc, off = centre_on_observed(x, obs)
+    np.testing.assert_allclose(off.mean, [x[15:, 0].mean(), x[:, 1].mean(), x[:, 2].mean()], rtol=1e-12)
+    assert np.all(off.scale == 1) and np.all(xc[:15, 0] == 0)
+    np.testing.assert_allclose(xc[obs], (x - off.mean)[obs], rtol=1e-12)
     plain = getattr(models, cls)(num_states=2, max_iter=3, seed=0).fit(seqs)
     assert not np.allclose(plain.reconstruct(x + c, obs), plain.reconstruct(x, obs) + c, atol=1e-3)
+    # With a scale floor also equivariant to a gain a (every channel's std stays above the floor),
+    # and the score is the density of the data as given: it moves by -T sum_d log a_d.
+    scaled = getattr(models, cls)(num_states=2, max_iter=3, seed=0, centre=True, scale_floor=0.1).fit(seqs)
+    a = np.array([2.0, 3.0, 1.5])
+    np.testing.assert_allclose(scaled.reconstruct(a * x + c, obs), a * scaled.reconstruct(x, obs) + c, atol=1e-9)
+    np.testing.assert_allclose(scaled.score([a * x + c]).log_likelihood,
+                               scaled.score([x]).log_likelihood - 30 * np.log(a).sum(), rtol=1e-10)

@@ -100,17 +100,14 @@ def _draw(args, model, pipeline, triplets, idx) -> None:
                             titles=[f"window {i}" for i in range(len(triplets))])
     if args.animate:
         from ..errors import InvalidValueError
-        from ..viz.animate import animate_motions
+        from ..viz.reconstruction import animate_reconstruction
 
         skeleton = skeleton_from_record((model.data_info or {}).get("skeleton"))
         if skeleton is None:
             raise InvalidValueError(f"--animate needs the training skeleton, which {args.model} does not store")
         true, pred, _ = triplets[0]
-        joints = {pipeline.channel_names[pipeline.kept[i]].rsplit("_", 1)[0] for i in idx}
-        motions = [pipeline.inverse(a, skeleton=skeleton, source=title)
-                   for a, title in ((true, "truth"), (pred, f"imputed {args.hide}"))]
-        animate_motions(motions, args.animate, fps=pipeline.frame_rate, titles=[m.source for m in motions],
-                        highlight=[None, joints], progress=not args.quiet)
+        animate_reconstruction(pipeline, true, pred, idx, skeleton, args.animate, part=args.hide,
+                               progress=not args.quiet)
 
 
 def run_likelihood(args) -> int:

@@ -42,6 +42,9 @@ def register(sub) -> None:
                         "impute in offset-free coordinates; the mean is added back): carries a model over to "
                         "subjects it was not trained on (docs/cross_subject.md). Default off: Algorithm 1 as the "
                         "paper states it")
+    f.add_argument("--scale-floor", type=positive_float, default=None, metavar="S",
+                   help="with --centre, also divide each channel by max(its observed std, S) per sequence "
+                        "(z-units; 1 is a good start)")
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write (.npz)")
     f.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the initialisation (default 0)")
     f.add_argument("--fps", type=positive_float, default=30.0, help="model frame rate after downsampling (default 30)")
@@ -75,10 +78,13 @@ def run_fit(args) -> int:
     check_json_output(args, inputs + [out])
     kind = registry.canonical(args.method)
     options = _kind_options(args, kind, out)
+    if args.scale_floor is not None and not args.centre:
+        raise InvalidValueError("--scale-floor: only with --centre")
     if args.centre:
         if not registry.info(kind).uses_states:
             raise InvalidValueError(f"--centre: only for hmm, hhmm-m and hhmm-a, not {kind}")
         options["centre"] = True
+        options["scale_floor"] = args.scale_floor or 0.0
     if args.resume:
         from ..learn.adversarial import CHECKPOINT_NAME
 

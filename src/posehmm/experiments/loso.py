@@ -29,6 +29,7 @@ from .protocol import evaluate_reconstruction
 __all__ = ["Fold", "LosoConfig", "loso_folds", "run_loso", "loso_tables", "PARTS"]
 
 PARTS = ("left_leg", "right_arm")
+TRANSFORMS = ("none", "centre", "standardise")
 METRICS = ("pcc", "mse", "rmse_deg", "num_constant_prediction_channels")
 
 
@@ -76,11 +77,16 @@ class LosoConfig:
     train_stride: int = 10
     test_stride: int = 30
     adversarial_epochs: int = 30
-    centre: tuple[bool, ...] = (False, True)
-    """Run each HMM-family method without and with per-sequence centring (``centre`` option)."""
+    transforms: tuple[str, ...] = ("none", "centre", "standardise")
+    """Per-sequence transforms each HMM-family method runs with: ``none`` (Algorithm 1 as the paper
+    states it), ``centre`` (``centre=True``) and ``standardise`` (``centre=True, scale_floor``)."""
+    scale_floor: float = 1.0
 
     def validate(self) -> None:
         self.methods = tuple(registry.canonical(m) for m in self.methods)
+        bad = [t for t in self.transforms if t not in TRANSFORMS]
+        if bad or not self.transforms:
+            raise InvalidValueError(f"transforms must be some of {', '.join(TRANSFORMS)}, got {list(self.transforms)}")
         if int(self.num_states) < 2 or not self.seeds or int(self.adversarial_epochs) < 1:
             raise InvalidValueError("LOSO needs num_states >= 2, at least one seed and adversarial_epochs >= 1")
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
@@ -137,14 +143,15 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
             log(f"[{action}] hold out subject {fold.held_out}: train {', '.join(fold.train)} ({len(train)} windows); "
                 f"same-subject {', '.join(fold.same_subject) or '-'} ({len(tests['same_subject'])}), "
                 f"cross-subject {', '.join(fold.cross_subject)} ({len(tests['cross_subject'])})")
-            variants = [(m, c) for m in cfg.methods for c in cfg.centre
-                        if not c or registry.info(m).uses_states]
-            for method, centre in variants:
+            variants = [(m, t) for m in cfg.methods for t in cfg.transforms
+                        if t == "none" or registry.info(m).uses_states]
+            for method, transform in variants:
                 for seed in cfg.seeds:
                     t0 = time.perf_counter()
                     model = fit_method(method, cfg.num_states, train, seed, adversarial_epochs=cfg.adversarial_epochs,
-                                       centre=centre)
-                    name = f"{method}+centre" if centre else method
+                                       centre=transform != "none",
+                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
+                    name = method if transform == "none" else f"{method}+{transform}"
                     rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
                            "fit_seconds": time.perf_counter() - t0, "parts": {}}
                     for part in PARTS:
@@ -263,7 +270,7 @@ def collapse_diagnostics(model, sequences, channel_idx, *, frames: str = "first-
         x = np.asarray(x, np.float64)
         hidden = hide_mask(x.shape[0], x.shape[1], list(channel_idx), frames=frames)
         obs = ~hidden
-        xc = centre_on_observed(x, obs)[0] if model.config.centre else np.where(obs, x, 0.0)
+        xc = centre_on_observed(x, obs, model.config.scale_floor)[0] if model.config.centre else np.where(obs, x, 0.0)
         theta = model.adapt(np.where(obs, x, 0.0), obs)
         post = posteriors(model.hmm_params(theta), jnp.asarray(xc), observed=jnp.asarray(obs))
         gamma = np.asarray(post.smoothed_probs)

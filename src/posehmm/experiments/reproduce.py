@@ -82,6 +82,8 @@ def label(method: str) -> str:
     per-sequence centring (``"hhmm-m+centre"``)."""
     if method.endswith("+centre"):
         return label(method[: -len("+centre")]) + " + centring"
+    if method.endswith("+standardise"):
+        return label(method[: -len("+standardise")]) + " + standardising"
     return PAPER_LABELS.get(method) or registry.info(method).label
 
 
@@ -219,16 +221,16 @@ _FLOAT32_BASELINES = ("crbm", "erd")
 
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
                adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None,
-               centre: bool = False):
+               centre: bool = False, scale_floor: float = 0.0):
     """Train one model kind (:mod:`posehmm.registry`) on model-space windows; returns the fitted model.
 
     ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
     baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD); ``init_model`` is the fitted
-    HHMM-M an HHMM-A run starts from (else it fits its own); ``centre`` turns on per-sequence
-    centring (the HMM family's ``centre`` option).
+    HHMM-M an HHMM-A run starts from (else it fits its own); ``centre`` and ``scale_floor`` are the
+    HMM family's per-sequence transform options.
     """
     kind = registry.canonical(method)
-    options = {"centre": True} if centre else {}
+    options = {"centre": True, "scale_floor": float(scale_floor)} if centre else {}
     if centre and not registry.info(kind).uses_states:
         raise InvalidValueError(f"centre: only for the HMM family, not {kind}")
     if kind == "hhmm-a":
@@ -466,11 +468,17 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                 idx = groups["left_leg"]
                 cross_set = set((subsets or {}).get("cross_subject", []))
                 order = sorted(range(len(test)), key=lambda i: i not in cross_set)[:4]   # cross-subject first
-                plot_reconstruction(reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx),
-                                    out / f"reconstruction_{a}.png", channel_names=pipeline.feature_names,
+                triplets = reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx)
+                plot_reconstruction(triplets, out / f"reconstruction_{a}.png", channel_names=pipeline.feature_names,
                                     frame_rate=pipeline.frame_rate,
                                     titles=[("cross-subject " if i in cross_set else "") + f"window {i}" for i in order])
                 act["reconstruction_figure"] = f"reconstruction_{a}.png"
+                if cfg.animate and skeleton is not None:
+                    from ..viz.reconstruction import animate_reconstruction
+
+                    animate_reconstruction(pipeline, triplets[0][0], triplets[0][1], idx, skeleton,
+                                           out / f"reconstruction_{a}.gif", part="left leg")
+                    act["reconstruction_animation"] = f"reconstruction_{a}.gif"
             except Exception as exc:  # noqa: BLE001 - a figure failure must not lose the numbers
                 act["reconstruction_figure_error"] = f"{type(exc).__name__}: {exc}"
         for r in act["runs"]:

@@ -72,6 +72,9 @@ class EBConfig:
             entries before fitting, adapting, scoring and imputing, and add the mean back to the
             imputation: a per-sequence offset shared by all states that removes a subject's
             posture offsets (docs/cross_subject.md). False is Algorithm 1 as the paper states it.
+        scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
+            scale_floor)`` (per sequence; the imputation is scaled back and scores include the
+            Jacobian); 0 centres only.
     """
 
     num_states: int = 10
@@ -91,6 +94,7 @@ class EBConfig:
     n_init: int = 10
     seed: int = 0
     centre: bool = False
+    scale_floor: float = 0.0
 
     def __post_init__(self):
         coerce_config_fields(self)                    # plain Python types (JSON, one jit cache entry)
@@ -103,7 +107,7 @@ class EBConfig:
         for name in ("max_iter", "map_em_iters", "n_init"):
             if int(getattr(self, name)) < (0 if name != "n_init" else 1):
                 raise InvalidValueError(f"{name} must be non-negative (n_init >= 1), got {getattr(self, name)}")
-        for name in ("tol", "map_em_tol", "dirichlet_min_std", "prior_variance_floor"):
+        for name in ("tol", "map_em_tol", "dirichlet_min_std", "prior_variance_floor", "scale_floor"):
             if not float(getattr(self, name)) >= 0:
                 raise InvalidValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("min_variance", "min_prior_variance", "max_precision"):

@@ -30,7 +30,7 @@ from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
-from .hhmm import _batch_impute, _prepare, batch_log_likelihood, sample_sequences
+from .hhmm import _batch_impute, _log_jacobian, _prepare, _undo, batch_log_likelihood, sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
@@ -39,7 +39,7 @@ __all__ = ["GaussianHMM", "HMMConfig"]
 class HMMConfig:
     """Settings of :class:`GaussianHMM` (JSON-serialisable): ``num_states``, Baum-Welch ``max_iter`` and
     relative ``tol``, variance floor ``min_variance``, k-means ``n_init`` and ``seed``; ``centre``
-    as in :class:`~posehmm.learn.empirical_bayes.EBConfig`."""
+    and ``scale_floor`` as in :class:`~posehmm.learn.empirical_bayes.EBConfig`."""
 
     num_states: int = 10
     max_iter: int = 100
@@ -48,6 +48,7 @@ class HMMConfig:
     n_init: int = 10
     seed: int = 0
     centre: bool = False
+    scale_floor: float = 0.0
 
     def __post_init__(self):
         coerce_config_fields(self)
@@ -57,6 +58,8 @@ class HMMConfig:
             raise InvalidValueError(f"max_iter must be >= 0 and n_init >= 1, got {self.max_iter}, {self.n_init}")
         if not float(self.tol) >= 0 or not float(self.min_variance) > 0:
             raise InvalidValueError(f"tol must be >= 0 and min_variance > 0, got {self.tol}, {self.min_variance}")
+        if not float(self.scale_floor) >= 0:
+            raise InvalidValueError(f"scale_floor must be >= 0, got {self.scale_floor}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -136,7 +139,7 @@ class GaussianHMM(MotionModel):
         start = time.perf_counter()
         seqs = check_sequences(sequences)
         if self.config.centre:
-            seqs = [centre_on_observed(s)[0] for s in seqs]
+            seqs = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in seqs]
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
@@ -157,7 +160,8 @@ class GaussianHMM(MotionModel):
 
     def _batch(self, sequences, observed=None):
         self._require_fitted()
-        return _prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.config.centre)
+        return _prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.config.centre,
+                        self.config.scale_floor)
 
     def _theta_batch(self, n: int) -> SequenceParams:
         p = self.params
@@ -172,9 +176,9 @@ class GaussianHMM(MotionModel):
     def score(self, sequences, *, adapt: bool = True, num_samples: int = 0, key=None) -> Score:
         """Per-frame log-likelihood :math:`\\log P(X_n)/T_n` (``adapt``/``num_samples``/``key`` are accepted and
         ignored, for API parity with :class:`~posehmm.models.hhmm.HHMM`)."""
-        _, x, mask, o, lengths, _ = self._batch(sequences)
+        _, x, mask, o, lengths, offsets = self._batch(sequences)
         ll = batch_log_likelihood(_as_hyper(self.params), self._theta_batch(x.shape[0]), x, mask, o)
-        return _make_score(ll, lengths)
+        return _make_score(np.asarray(ll) - _log_jacobian(offsets, lengths), lengths)
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """``num_sequences`` independent sequences of ``num_timesteps`` frames (NumPy arrays)."""
@@ -193,7 +197,7 @@ class GaussianHMM(MotionModel):
         theta = self._theta_batch(xb.shape[0])
         out = np.asarray(_batch_impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
-        rec = [out[i, : int(t)] + (0.0 if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
+        rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
         return rec[0] if single else rec
 
     def to_file(self) -> tuple[dict, dict]:

@@ -145,11 +145,11 @@ def _clean_missing(x, observed, name: str):
     return np.where(o, a, 0.0), o
 
 
-def _prepare(sequences, observed, emission_dim: int, dtype, centre: bool = False):
+def _prepare(sequences, observed, emission_dim: int, dtype, centre: bool = False, scale_floor: float = 0.0):
     """Validate and pad ``sequences`` (and per-sequence ``observed`` masks, default all True):
     ``(seqs, x, mask, observed, lengths, offsets)``. With ``centre`` every sequence is first
-    centred on its observed entries (:func:`~posehmm.models.base.centre_on_observed`) and
-    ``offsets`` holds the ``(D,)`` means removed (else it is None)."""
+    transformed on its observed entries (:func:`~posehmm.models.base.centre_on_observed`) and
+    ``offsets`` holds the :class:`~posehmm.models.base.Offset` of each (else it is None)."""
     if observed is None:
         seqs = check_sequences(sequences, emission_dim=emission_dim)
         obs = [np.ones(s.shape, bool) for s in seqs]
@@ -164,10 +164,23 @@ def _prepare(sequences, observed, emission_dim: int, dtype, centre: bool = False
         obs = [p[1] for p in pairs]
     offsets = None
     if centre:
-        pairs = [centre_on_observed(s, o) for s, o in zip(seqs, obs)]
+        pairs = [centre_on_observed(s, o, scale_floor) for s, o in zip(seqs, obs)]
         seqs, offsets = [p[0] for p in pairs], [p[1] for p in pairs]
     x, mask, lengths = prepare_batch(seqs, dtype)
     return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths, offsets
+
+
+def _undo(x, offset):
+    """An imputation back in the data's coordinates (see :func:`~posehmm.models.base.centre_on_observed`)."""
+    return x if offset is None else x * offset.scale + offset.mean
+
+
+def _log_jacobian(offsets, lengths) -> np.ndarray:
+    """``(N,)`` :math:`T_n \\sum_d \\log s_{nd}`: what rescaling by the offsets adds to a log-likelihood
+    (0 without offsets or with centring only), so scores stay densities of the data as given."""
+    if offsets is None:
+        return np.zeros(len(lengths))
+    return np.array([int(t) * float(np.log(off.scale).sum()) for off, t in zip(offsets, lengths)])
 
 
 def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
@@ -284,7 +297,7 @@ class HHMM(MotionModel):
             progress: show a progress bar of the outer iterations on stderr.
         """
         if self.config.centre:
-            sequences = [centre_on_observed(s)[0] for s in check_sequences(sequences)]
+            sequences = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in check_sequences(sequences)]
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
@@ -300,7 +313,8 @@ class HHMM(MotionModel):
         """Validated, padded ``(seqs, x, mask, observed, lengths, offsets)``; ``observed`` is all True
         when not given; centred on the observed entries when ``config.centre``."""
         self._require_fitted()
-        return _prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.config.centre)
+        return _prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.config.centre,
+                        self.config.scale_floor)
 
     def _theta_batch(self, n: int, theta: SequenceParams | None = None) -> SequenceParams:
         pm = self.prior_theta() if theta is None else theta
@@ -357,7 +371,7 @@ class HHMM(MotionModel):
         Returns:
             :class:`Score`.
         """
-        seqs, x, mask, o, lengths, _ = self._batch(sequences)
+        seqs, x, mask, o, lengths, offsets = self._batch(sequences)
         n = x.shape[0]
         if num_samples:
             if key is None:
@@ -376,7 +390,7 @@ class HHMM(MotionModel):
             ll = self._adapt_batch(x, mask, o, None).log_likelihood
         else:
             ll = batch_log_likelihood(self.hyper, self._theta_batch(n), x, mask, o)
-        return _make_score(ll, lengths)
+        return _make_score(np.asarray(ll) - _log_jacobian(offsets, lengths), lengths)
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """Generate (method.md §1.3): :math:`\\theta_n \\sim P(\\theta\\mid\\hat\\alpha)` per sequence, then states, then frames.
@@ -411,7 +425,7 @@ class HHMM(MotionModel):
         theta = self._adapt_batch(xb, mask, o, None).theta if adapt else self._theta_batch(xb.shape[0])
         out = np.asarray(_batch_impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
-        rec = [out[i, : int(t)] + (0.0 if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
+        rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
         return rec[0] if single else rec
 
     # -- files -------------------------------------------------------------------------------------
@@ -505,7 +519,7 @@ class AdversarialHHMM(HHMM):
                 callback(epoch, row["d_loss"])
 
         if self.config.centre:
-            sequences = [centre_on_observed(s)[0] for s in check_sequences(sequences)]
+            sequences = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in check_sequences(sequences)]
         hyper, info = fit_adversarial(list(sequences), start, seed=seed, num_states=q,
                                       discriminator=self.discriminator, epochs=self.epochs,
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,

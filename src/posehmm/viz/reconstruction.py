@@ -1,4 +1,6 @@
-"""Pictures of a missing-body-part reconstruction: true and imputed traces, the hidden span shaded.
+"""Pictures of a missing-body-part reconstruction: true and imputed traces with the hidden span
+shaded (:func:`plot_reconstruction`), and the truth beside the reconstruction as stick figures
+(:func:`animate_reconstruction`).
 
 Matplotlib is imported inside the function (Agg canvas, no pyplot state); the file is written
 atomically. ``.png`` is raster, ``.pdf``/``.svg`` vector.
@@ -14,7 +16,7 @@ import numpy as np
 from .._files import atomic_path
 from ..errors import InvalidValueError
 
-__all__ = ["plot_reconstruction", "FIGURE_FORMATS"]
+__all__ = ["plot_reconstruction", "animate_reconstruction", "FIGURE_FORMATS"]
 
 FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
@@ -76,3 +78,24 @@ def plot_reconstruction(triplets, out, *, channel_names: Sequence[str] | None = 
     with atomic_path(out) as tmp:
         fig.savefig(tmp, dpi=dpi, format=out.suffix.lower()[1:])
     return out
+
+
+def animate_reconstruction(pipeline, true, imputed, hidden_idx, skeleton, out, *, part: str = "hidden part",
+                           progress: bool = False) -> Path:
+    """The truth beside its reconstruction as stick figures, the imputed part's bones in orange.
+
+    Args:
+        pipeline: the :class:`~posehmm.data.preprocess.Pipeline` of the model (maps features back
+            to joint angles).
+        true, imputed: ``(T, D)`` model-space windows.
+        hidden_idx: the hidden feature columns (their joints are highlighted).
+        skeleton: the training skeleton (forward kinematics).
+        out: ``.gif``, ``.mp4`` or ``.png``.
+    """
+    from .animate import animate_motions
+
+    joints = {pipeline.channel_names[pipeline.kept[i]].rsplit("_", 1)[0] for i in hidden_idx}
+    motions = [pipeline.inverse(np.asarray(a), skeleton=skeleton, source=title)
+               for a, title in ((true, "truth"), (imputed, f"imputed {part}"))]
+    return animate_motions(motions, out, fps=pipeline.frame_rate, titles=[m.source for m in motions],
+                           highlight=[None, joints], progress=progress)
