@@ -88,7 +88,14 @@ def test_transform_flags_need_a_kind_that_has_them(tmp_path, capsys):
     rc, out, err = run(capsys, "fit", "demo", "--scale-floor", "1", "--out", tmp_path / "m.npz")
     assert rc == 2 and "--scale-floor: only with --centre" in one_error_line(err)
     rc, out, err = run(capsys, "fit", "demo", "--method", "crbm", "--centre", "--out", tmp_path / "m.npz")
-    assert rc == 2 and "--centre: only for hmm, hhmm-m and hhmm-a" in one_error_line(err)
+    assert rc == 2 and "--centre: only for hmm, hhmm-m, not crbm" in one_error_line(err)
+    rc, out, err = run(capsys, "fit", "demo", "--method", "hhmm-a", "--centre", "--out", tmp_path / "m.npz")
+    assert rc == 2 and "--centre: only for hmm, hhmm-m, not hhmm-a" in one_error_line(err)
+    from posehmm.errors import InvalidValueError
+    from posehmm.models import AdversarialHHMM
+
+    with pytest.raises(InvalidValueError, match="does not support centre"):
+        AdversarialHHMM(num_states=3, centre=True)
 
 
 def test_resume_without_a_checkpoint_is_an_error(tmp_path, capsys):

@@ -334,7 +334,11 @@ def test_centred_models_are_equivariant_to_constant_offsets(cls):
     obs[:15, 0] = False
     c = np.array([5.0, -3.0, 0.5])
     np.testing.assert_allclose(model.reconstruct(x + c, obs), model.reconstruct(x, obs) + c, atol=1e-9)
+    assert np.array_equal(model.reconstruct(x, obs)[obs], x[obs])       # observed entries exactly as given
     np.testing.assert_allclose(model.score([x + c]).log_likelihood, model.score([x]).log_likelihood, rtol=1e-10)
+    hidden_all = np.ones(x.shape, bool)
+    hidden_all[:, 0] = False                                   # a channel with no observed entry keeps scale 1
+    assert centre_on_observed(x, hidden_all, scale_floor=0.3)[1].scale[0] == 1.0
     xc, off = centre_on_observed(x, obs)
     np.testing.assert_allclose(off.mean, [x[15:, 0].mean(), x[:, 1].mean(), x[:, 2].mean()], rtol=1e-12)
     assert np.all(off.scale == 1) and np.all(xc[:15, 0] == 0)

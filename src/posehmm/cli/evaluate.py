@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_at_least
 
 PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
@@ -55,6 +57,7 @@ def _inputs(args) -> list:
 
 def run_reconstruction(args) -> int:
     from ..errors import InvalidValueError
+    from ..data.io import skeleton_from_record
     from ..experiments.protocol import evaluate_reconstruction, reconstruct_hidden
     from ..viz.animate import FORMATS
     from ..viz.reconstruction import FIGURE_FORMATS
@@ -64,11 +67,15 @@ def run_reconstruction(args) -> int:
     check_json_output(args, _inputs(args))
     for flag, path, suffixes in (("--plot", args.plot, FIGURE_FORMATS), ("--animate", args.animate, FORMATS)):
         if path is not None:
-            check_output(flag, path, suffixes=suffixes, inputs=_inputs(args), force=args.force)
+            check_output(flag, path, suffixes=suffixes, inputs=_inputs(args) + [args.json], force=args.force)
+    if args.plot is not None and args.animate is not None and Path(args.plot).resolve() == Path(args.animate).resolve():
+        raise InvalidValueError(f"--plot and --animate name the same file {args.plot}")
     steps = ["load model", "read files", "reconstruct"] + (["draw"] if args.plot or args.animate else [])
     with Stages("evaluate reconstruction", steps, args.quiet) as stages:
         stages.step("load model")
         model, pipeline = load_model(args.model)
+        if args.animate and skeleton_from_record((model.data_info or {}).get("skeleton")) is None:
+            raise InvalidValueError(f"--animate needs the training skeleton, which {args.model} does not store")
         groups = pipeline.channel_groups()
         idx = groups.get(args.hide, [])
         if not idx:

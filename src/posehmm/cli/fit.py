@@ -38,10 +38,10 @@ def register(sub) -> None:
     f.add_argument("--states", type=int_at_least(2), default=10,
                    help="number of hidden states Q, >= 2 (default 10; the baselines have their own sizes)")
     f.add_argument("--centre", action="store_true",
-                   help="hmm, hhmm-m, hhmm-a: centre every sequence on its observed mean (fit, score, sample and "
-                        "impute in offset-free coordinates; the mean is added back): carries a model over to "
-                        "subjects it was not trained on (docs/cross_subject.md). Default off: Algorithm 1 as the "
-                        "paper states it")
+                   help="hmm, hhmm-m: centre every sequence on its observed mean before fitting, scoring and "
+                        "imputing (the mean is added back to imputations; samples stay in the centred coordinates): "
+                        "carries a model over to subjects it was not trained on (docs/cross_subject.md). Default "
+                        "off: Algorithm 1 as the paper states it")
     f.add_argument("--scale-floor", type=positive_float, default=None, metavar="S",
                    help="with --centre, also divide each channel by max(its observed std, S) per sequence "
                         "(z-units; 1 is a good start)")
@@ -81,8 +81,9 @@ def run_fit(args) -> int:
     if args.scale_floor is not None and not args.centre:
         raise InvalidValueError("--scale-floor: only with --centre")
     if args.centre:
-        if not registry.info(kind).uses_states:
-            raise InvalidValueError(f"--centre: only for hmm, hhmm-m and hhmm-a, not {kind}")
+        if not registry.model_class(kind).per_sequence_transform:
+            supported = [k for k in registry.kinds() if registry.model_class(k).per_sequence_transform]
+            raise InvalidValueError(f"--centre: only for {', '.join(supported)}, not {kind}")
         options["centre"] = True
         options["scale_floor"] = args.scale_floor or 0.0
     if args.resume:

@@ -87,6 +87,8 @@ class LosoConfig:
         bad = [t for t in self.transforms if t not in TRANSFORMS]
         if bad or not self.transforms:
             raise InvalidValueError(f"transforms must be some of {', '.join(TRANSFORMS)}, got {list(self.transforms)}")
+        if "standardise" in self.transforms and not float(self.scale_floor) > 0:
+            raise InvalidValueError(f"the standardise transform needs scale_floor > 0, got {self.scale_floor}")
         if int(self.num_states) < 2 or not self.seeds or int(self.adversarial_epochs) < 1:
             raise InvalidValueError("LOSO needs num_states >= 2, at least one seed and adversarial_epochs >= 1")
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
@@ -123,7 +125,9 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
     runs, folds_out = [], []
     for action in cfg.actions:
         motions = load_cmu(action, root=root, strict=False)
-        by_trial = {m.meta["trial"]: m for m in motions}
+        by_trial: dict[str, list] = {}
+        for m in motions:                             # labelled segments share their trial's id
+            by_trial.setdefault(m.meta["trial"], []).append(m)
         folds = loso_folds(action, list(by_trial))
         if not folds:
             log(f"[{action}] fewer than two subjects found: no LOSO fold")
@@ -131,11 +135,11 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
         for fold in folds:
             if not fold.train:
                 continue
-            train_m = [by_trial[t] for t in fold.train]
+            train_m = [m for t in fold.train for m in by_trial[t]]
             pipeline = Pipeline.fit(train_m, window=cfg.window, stride=cfg.test_stride)
             train = _windows(pipeline, train_m, cfg.train_stride)
-            tests = {"same_subject": _windows(pipeline, [by_trial[t] for t in fold.same_subject], cfg.test_stride),
-                     "cross_subject": _windows(pipeline, [by_trial[t] for t in fold.cross_subject], cfg.test_stride)}
+            tests = {group: _windows(pipeline, [m for t in trials for m in by_trial[t]], cfg.test_stride)
+                     for group, trials in (("same_subject", fold.same_subject), ("cross_subject", fold.cross_subject))}
             groups = pipeline.channel_groups()
             deg = pipeline.degrees_per_unit()
             folds_out.append({**asdict(fold), "num_train_windows": len(train),
@@ -144,7 +148,7 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                 f"same-subject {', '.join(fold.same_subject) or '-'} ({len(tests['same_subject'])}), "
                 f"cross-subject {', '.join(fold.cross_subject)} ({len(tests['cross_subject'])})")
             variants = [(m, t) for m in cfg.methods for t in cfg.transforms
-                        if t == "none" or registry.info(m).uses_states]
+                        if t == "none" or registry.model_class(m).per_sequence_transform]
             for method, transform in variants:
                 for seed in cfg.seeds:
                     t0 = time.perf_counter()
@@ -205,8 +209,10 @@ def loso_tables(results: dict) -> str:
     lines = ["# posehmm leave-one-subject-out", "",
              "Train on all subjects but one; test on the held-out subject (cross-subject) and on held-out "
              "trials of the training subjects (same-subject). First half of each test window hidden. "
-             "Cells: PCC / MSE (z-units) / RMSE (degrees) / hidden tracks predicted as a constant; means over "
-             f"folds and seeds ({results['config']['num_states']} states, seeds {results['config']['seeds']}).", ""]
+             "Cells: PCC / MSE (z-units) / RMSE (degrees), means over folds and seeds, / hidden tracks predicted "
+             "as a constant, the total over folds, seeds (and parts, in the mean column) "
+             f"({results['config']['num_states']} states, seeds {results['config']['seeds']}). Same-subject "
+             "rows cover the folds that have a same-subject test.", ""]
     for action, methods in results["summary"].items():
         folds = [f for f in results["folds"] if f["action"] == action]
         lines += [f"## {action}", "",
@@ -277,7 +283,7 @@ def collapse_diagnostics(model, sequences, channel_idx, *, frames: str = "first-
         rows_h = hidden.any(axis=1)
         mass = gamma[rows_h].sum(axis=0) / max(rows_h.sum(), 1)
         cols = obs.all(axis=0)
-        full = obs.all(axis=1)
+        full = obs[:, cols].all(axis=1) if cols.any() else np.zeros(obs.shape[0], bool)
         z = (xc[full][:, None, cols] - mu0[None, :, cols]) / sigma[None, :, cols]       # (T, Q, D_obs)
         nearest = np.sqrt((z ** 2).mean(axis=2)).min(axis=1)
         shift = (np.asarray(theta.means)[:, cols] - mu0[:, cols]) / s0[:, cols]

@@ -231,8 +231,8 @@ def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: 
     """
     kind = registry.canonical(method)
     options = {"centre": True, "scale_floor": float(scale_floor)} if centre else {}
-    if centre and not registry.info(kind).uses_states:
-        raise InvalidValueError(f"centre: only for the HMM family, not {kind}")
+    if centre and not registry.model_class(kind).per_sequence_transform:
+        raise InvalidValueError(f"centre: not supported by {kind}")
     if kind == "hhmm-a":
         model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs, **options)
         return model.fit(list(train), init=init_model)

@@ -71,10 +71,13 @@ class EBConfig:
         centre: (used by the model classes) centre every sequence on the mean of its observed
             entries before fitting, adapting, scoring and imputing, and add the mean back to the
             imputation: a per-sequence offset shared by all states that removes a subject's
-            posture offsets (docs/cross_subject.md). False is Algorithm 1 as the paper states it.
+            posture offsets (docs/cross_subject.md). Samples and ``adapt``'s parameters live in the
+            transformed coordinates (each sequence at the training average). Scores are then
+            conditional on each sequence's own mean: compare them only between models with the
+            same transform. False is Algorithm 1 as the paper states it.
         scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
             scale_floor)`` (per sequence; the imputation is scaled back and scores include the
-            Jacobian); 0 centres only.
+            log-Jacobian); 0 centres only.
     """
 
     num_states: int = 10

@@ -102,6 +102,7 @@ class MotionModel:
         kind: the registry name stored in model files.
         hierarchical: per-sequence parameters drawn from a learned prior (``score`` can adapt them).
         has_likelihood: ``score`` gives a held-out log-likelihood.
+        per_sequence_transform: the ``centre`` / ``scale_floor`` options are supported.
         info: the fit record (``info.summary()`` is JSON-ready), or None before ``fit``.
         preprocessing: the preprocessing pipeline as a JSON-ready dict, stored with the model.
         data_info: what it was trained on (files, counts, skeleton), stored with the model.
@@ -110,6 +111,7 @@ class MotionModel:
     kind: ClassVar[str] = ""
     hierarchical: ClassVar[bool] = False
     has_likelihood: ClassVar[bool] = True
+    per_sequence_transform: ClassVar[bool] = False
     info: Any = None
     preprocessing: dict | None = None
     data_info: dict | None = None
@@ -210,5 +212,5 @@ def centre_on_observed(x, observed=None, scale_floor: float = 0.0) -> tuple[np.n
     scale = np.ones(a.shape[1])
     if scale_floor > 0:
         var = np.where(o, (a - mean) ** 2, 0.0).sum(axis=0) / np.maximum(count, 1)
-        scale = np.maximum(np.sqrt(var), float(scale_floor))
+        scale = np.where(count > 0, np.maximum(np.sqrt(var), float(scale_floor)), 1.0)
     return np.where(o, (a - mean) / scale, 0.0).astype(dtype), Offset(mean, scale)

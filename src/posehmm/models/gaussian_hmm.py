@@ -30,7 +30,8 @@ from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
 from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
-from .hhmm import _batch_impute, _log_jacobian, _prepare, _undo, batch_log_likelihood, sample_sequences
+from .hhmm import (_batch_impute, _keep_observed, _log_jacobian, _prepare, _undo, batch_log_likelihood,
+                   sample_sequences)
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
@@ -81,6 +82,8 @@ class GaussianHMM(MotionModel):
     Attributes (after ``fit`` or ``load``): ``params`` (:class:`~posehmm.hmm.HMMParams`), ``info``
     (:class:`~posehmm.models.hhmm.FitInfo`), ``kind = "hmm"``, ``preprocessing``, ``extra``.
     """
+
+    per_sequence_transform = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = HMMConfig(num_states=num_states, **config)
@@ -198,6 +201,8 @@ class GaussianHMM(MotionModel):
         out = np.asarray(_batch_impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
         rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
+        if offsets is not None:
+            rec = _keep_observed(rec, [x] if single else x, [observed] if single else observed)
         return rec[0] if single else rec
 
     def to_file(self) -> tuple[dict, dict]:

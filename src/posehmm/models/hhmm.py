@@ -175,9 +175,15 @@ def _undo(x, offset):
     return x if offset is None else x * offset.scale + offset.mean
 
 
+def _keep_observed(rec, xs, observed) -> list:
+    return [np.where(np.asarray(o, bool), np.asarray(x, np.float64), r) for r, x, o in zip(rec, xs, observed)]
+
+
 def _log_jacobian(offsets, lengths) -> np.ndarray:
-    """``(N,)`` :math:`T_n \\sum_d \\log s_{nd}`: what rescaling by the offsets adds to a log-likelihood
-    (0 without offsets or with centring only), so scores stay densities of the data as given."""
+    """``(N,)`` :math:`T_n \\sum_d \\log s_{nd}`: the log-Jacobian of the rescaling (0 without offsets or
+    with centring only). The transform depends on the sequence itself, so a transformed model's score
+    is conditional on the sequence's own mean and scale: compare it only with models that use the
+    same transform."""
     if offsets is None:
         return np.zeros(len(lengths))
     return np.array([int(t) * float(np.log(off.scale).sum()) for off, t in zip(offsets, lengths)])
@@ -211,6 +217,7 @@ class HHMM(MotionModel):
     """
 
     hierarchical = True
+    per_sequence_transform = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = EBConfig(num_states=num_states, **config)
@@ -426,6 +433,8 @@ class HHMM(MotionModel):
         out = np.asarray(_batch_impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
                                        theta.means, xb, mask, o))
         rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
+        if offsets is not None:                       # observed entries exactly as given, not x' s + m
+            rec = _keep_observed(rec, [x] if single else x, [observed] if single else observed)
         return rec[0] if single else rec
 
     # -- files -------------------------------------------------------------------------------------
@@ -477,6 +486,8 @@ class AdversarialHHMM(HHMM):
     per-epoch history is in ``extra`` (saved with the model).
     """
 
+    per_sequence_transform = False         # its discriminator would see transformed real, raw generated data
+
     def __init__(self, num_states: int = 10, *, discriminator: str = "hmm", epochs: int = 120,
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
         from ..learn.adversarial import AdversarialConfig
@@ -487,6 +498,9 @@ class AdversarialHHMM(HHMM):
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
                                     "has none (fit an HHMM with tie_means instead)")
+        if self.config.centre:
+            raise InvalidValueError("AdversarialHHMM does not support centre yet: its discriminator would compare "
+                                    "transformed real windows with untransformed generated ones")
         self.discriminator, self.epochs = discriminator, int(epochs)
         self.checkpoint_dir, self.resume = checkpoint_dir, bool(resume)
 
@@ -503,8 +517,8 @@ class AdversarialHHMM(HHMM):
         ckpt = Path(self.checkpoint_dir) / CHECKPOINT_NAME if self.checkpoint_dir is not None else None
         start = None
         if init is not None:
-            if not isinstance(init, HHMM) or not init.is_fitted or init.tied_means is not None:
-                raise InvalidValueError("init must be a fitted HHMM without tied means (the HHMM-M start)")
+            if not isinstance(init, HHMM) or not init.is_fitted or init.tied_means is not None or init.config.centre:
+                raise InvalidValueError("init must be a fitted HHMM without tied means or centre (the HHMM-M start)")
             if init.num_states != q:
                 raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
         if not (self.resume and ckpt is not None and ckpt.exists()):
@@ -518,8 +532,6 @@ class AdversarialHHMM(HHMM):
             if callback is not None:
                 callback(epoch, row["d_loss"])
 
-        if self.config.centre:
-            sequences = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in check_sequences(sequences)]
         hyper, info = fit_adversarial(list(sequences), start, seed=seed, num_states=q,
                                       discriminator=self.discriminator, epochs=self.epochs,
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,

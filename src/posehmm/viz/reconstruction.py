@@ -94,7 +94,7 @@ def animate_reconstruction(pipeline, true, imputed, hidden_idx, skeleton, out, *
     """
     from .animate import animate_motions
 
-    joints = {pipeline.channel_names[pipeline.kept[i]].rsplit("_", 1)[0] for i in hidden_idx}
+    joints = {pipeline.channel_names[pipeline.kept[i % pipeline.dim]].rsplit("_", 1)[0] for i in hidden_idx}
     motions = [pipeline.inverse(np.asarray(a), skeleton=skeleton, source=title)
                for a, title in ((true, "truth"), (imputed, f"imputed {part}"))]
     return animate_motions(motions, out, fps=pipeline.frame_rate, titles=[m.source for m in motions],
