@@ -1,7 +1,10 @@
 """HHMM-A training speed on CMU walking, and the variance of the generator-gradient estimators.
 
-Data: CMU walking 35_01-35_10 from ``../shared/data`` (or ``--data``), preprocessed as in
-method.md §5.2 at 30 fps (whole sequences unless ``--window``). The generator starts from an
+Data (``--set``): ``subject35`` = CMU walking 35_01-35_10 from ``../shared/data`` (or ``--data``),
+preprocessed as in method.md §5.2 at 30 fps (whole sequences unless ``--window``); ``dev`` = the
+multi-subject dev walking set, every walking trial found (subjects 35, 02, 16), cut into 60-frame
+windows with stride 10 as in the LOSO protocol. ``--centre`` trains with the per-sequence
+standardising transform (scale floor 1), as the cross-subject models do. The generator starts from an
 HHMM-M fit with ``Q`` states; then, for each discriminator, one epoch is run to compile and the
 ``--epochs`` epochs are timed (seconds per epoch exclude compilation and the discriminator's
 initial EM). The 100-epoch projection is ``100 * s/epoch + compile + init``.
@@ -14,6 +17,7 @@ Examples::
 
     python benchmarks/bench_adversarial.py                       # both discriminators, 10 epochs
     python benchmarks/bench_adversarial.py --epochs 100 --variance --json out.json
+    python benchmarks/bench_adversarial.py --set dev --centre --epochs 100 --discriminators hmm --dtype float64
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ def main(argv=None) -> int:
     p.add_argument("--discriminators", default="hmm,cnn")
     p.add_argument("--estimator", default="pathwise", choices=("score", "reparam", "pathwise"))
     p.add_argument("--window", type=int, default=None)
+    p.add_argument("--set", default="subject35", choices=("subject35", "dev"), help="training data (see above)")
+    p.add_argument("--centre", action="store_true", help="per-sequence standardising (scale floor 1)")
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--variance", action="store_true", help="also measure estimator variances")
     p.add_argument("--repeats", type=int, default=200, help="batches for --variance (default 200)")
@@ -55,31 +61,38 @@ def main(argv=None) -> int:
     from posehmm.learn.generator import to_unconstrained
     from posehmm.models.hhmm import HHMM
 
-    motions = load_cmu("walking", root=args.data, subjects=[35], trials=range(1, 11))
-    seqs = Pipeline.fit(motions, PreprocessConfig(target_fps=30, window=args.window)).transform_many(motions)
+    if args.set == "dev":
+        motions = load_cmu("walking", root=args.data, strict=False)
+        seqs = Pipeline.fit(motions, PreprocessConfig(target_fps=30, window=60, stride=10)).transform_many(motions)
+        name = "CMU walking, every subject (" + ", ".join(sorted({m.meta["trial"] for m in motions})) + ")"
+    else:
+        motions = load_cmu("walking", root=args.data, subjects=[35], trials=range(1, 11))
+        seqs = Pipeline.fit(motions, PreprocessConfig(target_fps=30, window=args.window)).transform_many(motions)
+        name = "CMU walking 35_01-35_10"
     seqs = [np.asarray(s, args.dtype) for s in seqs]
     lengths = [s.shape[0] for s in seqs]
-    print(f"CMU walking 35_01-35_10: {len(seqs)} sequences, T = {min(lengths)}..{max(lengths)}, "
+    transform = {"centre": True, "scale_floor": 1.0} if args.centre else {}
+    print(f"{name}: {len(seqs)} sequences, T = {min(lengths)}..{max(lengths)}, "
           f"D = {seqs[0].shape[1]}, Q = {args.states}, batch {args.batch}, {args.dtype}, "
           f"{os.cpu_count()} CPUs", flush=True)
     t0 = time.perf_counter()
-    hhmm = HHMM(num_states=args.states, seed=args.seed).fit(seqs)
+    hhmm = HHMM(num_states=args.states, seed=args.seed, **transform).fit(seqs)
     t_m = time.perf_counter() - t0
     print(f"HHMM-M initialisation: {t_m:.1f} s ({hhmm.info.num_iterations} iterations)", flush=True)
     init = hhmm.hyper
     results = {"num_sequences": len(seqs), "lengths": lengths, "emission_dim": int(seqs[0].shape[1]),
                "states": args.states, "batch": args.batch, "dtype": args.dtype, "hhmm_m_seconds": t_m,
-               "estimator": args.estimator, "discriminators": {}}
+               "estimator": args.estimator, "set": args.set, "centre": args.centre, "discriminators": {}}
     for kind in args.discriminators.split(","):
         c0 = time.process_time()
         t0 = time.perf_counter()
         _, warm = adv.fit_adversarial(seqs, init, seed=args.seed, discriminator=kind, epochs=1,
-                                      batch_size=args.batch, estimator=args.estimator)
+                                      batch_size=args.batch, estimator=args.estimator, **transform)
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
         c1 = time.process_time()
         hyper, info = adv.fit_adversarial(seqs, init, seed=args.seed, discriminator=kind, epochs=args.epochs,
-                                          batch_size=args.batch, estimator=args.estimator)
+                                          batch_size=args.batch, estimator=args.estimator, **transform)
         total = time.perf_counter() - t0
         cpu = time.process_time() - c1
         per_epoch = info.seconds / args.epochs

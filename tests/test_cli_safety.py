@@ -88,14 +88,16 @@ def test_transform_flags_need_a_kind_that_has_them(tmp_path, capsys):
     rc, out, err = run(capsys, "fit", "demo", "--scale-floor", "1", "--out", tmp_path / "m.npz")
     assert rc == 2 and "--scale-floor: only with --centre" in one_error_line(err)
     rc, out, err = run(capsys, "fit", "demo", "--method", "crbm", "--centre", "--out", tmp_path / "m.npz")
-    assert rc == 2 and "--centre: only for hmm, hhmm-m, not crbm" in one_error_line(err)
-    rc, out, err = run(capsys, "fit", "demo", "--method", "hhmm-a", "--centre", "--out", tmp_path / "m.npz")
-    assert rc == 2 and "--centre: only for hmm, hhmm-m, not hhmm-a" in one_error_line(err)
+    assert rc == 2 and "--centre: only for hmm, hhmm-m, hhmm-a, not crbm" in one_error_line(err)
+    rc, out, err = run(capsys, "fit", "demo", "--method", "gpdm", "--centre", "--out", tmp_path / "m.npz")
+    assert rc == 2 and "--centre: only for hmm, hhmm-m, hhmm-a, not gpdm" in one_error_line(err)
     from posehmm.errors import InvalidValueError
-    from posehmm.models import AdversarialHHMM
+    from posehmm.models import HHMM, AdversarialHHMM
 
-    with pytest.raises(InvalidValueError, match="does not support centre"):
-        AdversarialHHMM(num_states=3, centre=True)
+    start = HHMM(num_states=2, max_iter=2).fit([np.random.default_rng(0).normal(size=(20, 2)) for _ in range(3)])
+    with pytest.raises(InvalidValueError, match="the start must see the same transform"):
+        AdversarialHHMM(num_states=2, centre=True, epochs=1).fit(
+            [np.random.default_rng(0).normal(size=(20, 2)) for _ in range(3)], init=start)
 
 
 def test_resume_without_a_checkpoint_is_an_error(tmp_path, capsys):

@@ -16,7 +16,44 @@ from ._common import DEMO, load_motions, report
 from ._options import (POLICY, add_force, add_json, add_quiet, check_json_output, check_output, int_at_least,
                        positive_float)
 
-ADVERSARIAL_FLAGS = ("--discriminator", "--epochs", "--resume")
+ADVERSARIAL_FLAGS = ("--discriminator", "--epochs", "--resume", "--log-dir", "--anchor", "--learn", "--smoothing",
+                     "--learning-rate", "--compare")
+LEARNABLE = ("pi", "sigma", "eta", "mu0", "s0")          # posehmm.learn.adversarial.LEARNABLE (not imported: --help stays fast)
+
+
+def _learn_list(text: str) -> tuple[str, ...]:
+    import argparse
+
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    bad = [n for n in names if n not in LEARNABLE]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(LEARNABLE)}, got {text!r}")
+    return names
+
+
+def _non_negative_float(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
+def _odd_int(text: str) -> int:
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an odd integer >= 1, got {text!r}") from None
+    if v < 1 or v % 2 == 0:
+        raise argparse.ArgumentTypeError(f"must be an odd integer >= 1, got {v}")
+    return v
 
 
 def register(sub) -> None:
@@ -35,10 +72,29 @@ def register(sub) -> None:
     f.add_argument("--resume", action="store_true",
                    help="hhmm-a: continue from the checkpoint MODEL.checkpoint/ (written every epoch; kept "
                         "when a run is interrupted) and replace MODEL")
+    f.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="hhmm-a: write the training log there, adversarial_log.json (config, per-epoch losses, "
+                        "D accuracy, gradient norms, the hyperparameters' distance from the HHMM-M start, "
+                        "generated-sample statistics against the data, velocity spectra) and adversarial_log.png "
+                        "(its curves); a new or empty folder, or --force")
+    f.add_argument("--learning-rate", type=positive_float, default=None, metavar="LR",
+                   help="hhmm-a: both players' learning rate (default 0.05, method.md §3.2)")
+    f.add_argument("--anchor", type=_non_negative_float, default=None, metavar="LAMBDA",
+                   help="hhmm-a: weight of a quadratic pull of the hyperparameters towards the HHMM-M start "
+                        "(default 0: none; docs/adversarial.md)")
+    f.add_argument("--learn", type=_learn_list, default=None, metavar="LIST",
+                   help=f"hhmm-a: the parameters the adversarial phase moves, comma-separated from "
+                        f"{','.join(LEARNABLE)} (default all)")
+    f.add_argument("--smoothing", type=_odd_int, default=None, metavar="K",
+                   help="hhmm-a: the discriminator sees real and generated sequences through a K-frame moving "
+                        "average (odd; default 1 = as they are)")
+    f.add_argument("--compare", choices=("frames", "mean_path"), default=None,
+                   help="hhmm-a: what of a generated sequence the discriminator judges: its sampled frames "
+                        "(default, method.md §3.2) or its noise-free state-mean path")
     f.add_argument("--states", type=int_at_least(2), default=10,
                    help="number of hidden states Q, >= 2 (default 10; the baselines have their own sizes)")
     f.add_argument("--centre", action="store_true",
-                   help="hmm, hhmm-m: centre every sequence on its observed mean before fitting, scoring and "
+                   help="hmm, hhmm-m, hhmm-a: centre every sequence on its observed mean before fitting, scoring and "
                         "imputing (the mean is added back to imputations; samples stay in the centred coordinates): "
                         "carries a model over to subjects it was not trained on (docs/cross_subject.md). Default "
                         "off: Algorithm 1 as the paper states it")
@@ -60,14 +116,32 @@ def _kind_options(args, kind: str, out: Path) -> dict:
     """Constructor arguments of the kind beyond ``num_states`` and ``seed`` (only hhmm-a has any)."""
     from ..errors import InvalidValueError
 
-    given = [flag for flag, v in zip(ADVERSARIAL_FLAGS, (args.discriminator, args.epochs, args.resume or None))
-             if v is not None]
+    values = (args.discriminator, args.epochs, args.resume or None, args.log_dir, args.anchor, args.learn,
+              args.smoothing, args.learning_rate, args.compare)
+    given = [flag for flag, v in zip(ADVERSARIAL_FLAGS, values) if v is not None]
     if kind != "hhmm-a":
         if given:
             raise InvalidValueError(f"{', '.join(given)}: only for --method adversarial (hhmm-a)")
         return {}
-    return {"discriminator": args.discriminator or "hmm", "epochs": 120 if args.epochs is None else args.epochs,
-            "resume": args.resume, "checkpoint_dir": str(out.with_name(out.name + ".checkpoint"))}
+    options = {"discriminator": args.discriminator or "hmm", "epochs": 120 if args.epochs is None else args.epochs,
+               "resume": args.resume, "checkpoint_dir": str(out.with_name(out.name + ".checkpoint"))}
+    for name in ("anchor", "learn", "smoothing", "learning_rate", "compare"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    return options
+
+
+def _write_log(folder: Path, log: dict, title: str) -> None:
+    """``adversarial_log.json`` and ``adversarial_log.png`` in ``folder``, which appears whole or not at all."""
+    import json
+
+    from .._files import atomic_dir
+    from ..experiments.protocol import json_safe
+    from ..viz.training import plot_adversarial_log
+
+    with atomic_dir(folder) as tmp:
+        (tmp / "adversarial_log.json").write_text(json.dumps(json_safe(log), indent=1, allow_nan=False) + "\n")
+        plot_adversarial_log(log, tmp / "adversarial_log.png", title=title)
 
 
 def run_fit(args) -> int:
@@ -78,6 +152,10 @@ def run_fit(args) -> int:
     check_json_output(args, inputs + [out])
     kind = registry.canonical(args.method)
     options = _kind_options(args, kind, out)
+    log_dir = None
+    if args.log_dir is not None:
+        log_dir = check_output("--log-dir", args.log_dir, suffixes=None, inputs=inputs + [out], force=args.force,
+                               folder=True)
     if args.scale_floor is not None and not args.centre:
         raise InvalidValueError("--scale-floor: only with --centre")
     if args.centre:
@@ -126,8 +204,11 @@ def run_fit(args) -> int:
                "num_sequences": len(seqs), "num_frames": int(total), "emission_dim": int(seqs[0].shape[1]),
                "seed": args.seed, "model": str(out)}
     details = getattr(model.info, "details", None)
-    if hasattr(details, "history"):  # hhmm-a: per-epoch D/G losses and D accuracy
+    if hasattr(details, "history"):  # hhmm-a: per-epoch D/G losses, D accuracy and diagnostics
         summary["history"] = details.history()
+    if log_dir is not None:
+        _write_log(log_dir, details.log(), f"HHMM-A, Q={args.states}, seed {args.seed}")
+        summary["log_dir"] = str(log_dir)
     report(args.json, summary, f"fitted {model.kind} (Q={args.states}) on {len(seqs)} sequences / {total} frames, "
                                f"D={seqs[0].shape[1]}: {info['iterations']} iterations, objective "
                                f"{info['objective']:.6g}, {info['seconds']:.1f} s -> {out}")

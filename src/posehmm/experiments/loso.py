@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +81,11 @@ class LosoConfig:
     """Per-sequence transforms each HMM-family method runs with: ``none`` (Algorithm 1 as the paper
     states it), ``centre`` (``centre=True``) and ``standardise`` (``centre=True, scale_floor``)."""
     scale_floor: float = 1.0
+    num_generated: int = 60
+    """Sequences (of ``window`` frames) each model with a likelihood generates per fold and seed
+    for the synthesis scores (0: no synthesis or likelihood scores)."""
+    adversarial_options: dict = field(default_factory=dict)
+    """Extra :class:`~posehmm.learn.adversarial.AdversarialConfig` fields for HHMM-A."""
 
     def validate(self) -> None:
         self.methods = tuple(registry.canonical(m) for m in self.methods)
@@ -91,6 +96,8 @@ class LosoConfig:
             raise InvalidValueError(f"the standardise transform needs scale_floor > 0, got {self.scale_floor}")
         if int(self.num_states) < 2 or not self.seeds or int(self.adversarial_epochs) < 1:
             raise InvalidValueError("LOSO needs num_states >= 2, at least one seed and adversarial_epochs >= 1")
+        if int(self.num_generated) == 1 or int(self.num_generated) < 0:
+            raise InvalidValueError(f"num_generated must be 0 or >= 2, got {self.num_generated}")
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
             raise InvalidValueError(f"window must be >= 7 and strides >= 1, got {self.window}, "
                                     f"{self.train_stride}, {self.test_stride}")
@@ -154,7 +161,8 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                     t0 = time.perf_counter()
                     model = fit_method(method, cfg.num_states, train, seed, adversarial_epochs=cfg.adversarial_epochs,
                                        centre=transform != "none",
-                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
+                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0,
+                                       adversarial_options=cfg.adversarial_options)
                     name = method if transform == "none" else f"{method}+{transform}"
                     rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
                            "fit_seconds": time.perf_counter() - t0, "parts": {}}
@@ -167,6 +175,8 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                             if seqs:
                                 r = evaluate_reconstruction(model, seqs, idx, degrees_per_unit=deg)
                                 rec["parts"][part][group] = {k: r[k] for k in (*METRICS, "num_sequences")}
+                    if cfg.num_generated and getattr(model, "has_likelihood", False):
+                        rec.update(_synthesis_and_likelihood(model, tests, cfg, seed))
                     runs.append(rec)
                     cross = [v["cross_subject"]["pcc"] for v in rec["parts"].values() if "cross_subject" in v]
                     same = [v["same_subject"]["pcc"] for v in rec["parts"].values() if "same_subject" in v]
@@ -175,7 +185,67 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                         f"{np.mean(cross) if cross else float('nan'):.3f} ({rec['fit_seconds']:.1f} s)")
     results = {"config": asdict(cfg), "folds": folds_out, "runs": runs, "seconds": time.perf_counter() - t_start}
     results["summary"] = summarise(runs)
+    results["seed_summary"] = seed_summary(runs)
     return results
+
+
+def _model_view(model, seqs: list[np.ndarray]) -> list[np.ndarray]:
+    """``seqs`` in the coordinates a model's samples live in (its per-sequence transform, if any)."""
+    config = getattr(model, "config", None)
+    if not getattr(config, "centre", False):
+        return seqs
+    from ..models.base import centre_on_observed
+
+    return [centre_on_observed(s, None, config.scale_floor)[0] for s in seqs]
+
+
+def _synthesis_and_likelihood(model, tests: dict, cfg: LosoConfig, seed: int) -> dict:
+    """Held-out per-frame log-likelihood per test group, and synthesis scores of ``num_generated``
+    samples against all held-out windows (same- and cross-subject) in the model's coordinates."""
+    from ..metrics.synthesis import synthesis_scores
+    from .protocol import evaluate_likelihood, sample_arrays
+
+    out: dict = {"likelihood": {g: evaluate_likelihood(model, seqs)["per_frame_log_likelihood"]
+                                for g, seqs in tests.items() if seqs}}
+    ref = _model_view(model, [s for seqs in tests.values() for s in seqs])
+    if len(ref) >= 2:
+        gen = sample_arrays(model, 1000 + int(seed), int(cfg.num_generated), int(cfg.window))
+        sc = synthesis_scores(gen, ref)
+        out["synthesis"] = {"ssim_vs_generated": sc["ssim_vs_generated"], "window_mmd": sc["mmd"]["windows"],
+                            "frame_mmd": sc["mmd"]["frames"]}
+    return out
+
+
+SEED_METRICS = ("pcc_same", "pcc_cross", "ll_same", "ll_cross", "ssim_vs_generated", "window_mmd")
+
+
+def seed_summary(runs: list[dict]) -> dict:
+    """``out[action][method][metric] = (mean, std, num_seeds)`` over seeds of each seed's mean over
+    folds (and body parts): same- and cross-subject PCC, held-out per-frame log-likelihood, the
+    average largest SSIM among generated sequences and the window MMD to held-out real windows."""
+    per: dict = {}
+    for r in runs:
+        cell = per.setdefault(r["action"], {}).setdefault(r["method"], {}).setdefault(r["seed"], {})
+        for group, key in (("same_subject", "pcc_same"), ("cross_subject", "pcc_cross")):
+            vals = [g[group]["pcc"] for g in r["parts"].values() if group in g]
+            if vals:
+                cell.setdefault(key, []).append(float(np.mean(vals)))
+        for group, key in (("same_subject", "ll_same"), ("cross_subject", "ll_cross")):
+            if group in r.get("likelihood", {}):
+                cell.setdefault(key, []).append(r["likelihood"][group])
+        for key in ("ssim_vs_generated", "window_mmd"):
+            if key in r.get("synthesis", {}):
+                cell.setdefault(key, []).append(r["synthesis"][key])
+    out: dict = {}
+    for action, methods in per.items():
+        for method, seeds in methods.items():
+            row = {}
+            for key in SEED_METRICS:
+                vals = [float(np.mean(c[key])) for c in seeds.values() if key in c]
+                if vals:
+                    row[key] = (float(np.mean(vals)), float(np.std(vals)), len(vals))
+            out.setdefault(action, {})[method] = row
+    return out
 
 
 def summarise(runs: list[dict]) -> dict:
@@ -231,6 +301,21 @@ def loso_tables(results: dict) -> str:
                          for p in (*PARTS, "mean")]
                 lines.append("| " + " | ".join([label(method), group.replace("_", "-"), *cells]) + " |")
         lines.append("")
+        seeds = results.get("seed_summary", {}).get(action, {})
+        if seeds:
+            names = {"pcc_same": "PCC same", "pcc_cross": "PCC cross", "ll_same": "LL same", "ll_cross": "LL cross",
+                     "ssim_vs_generated": "SSIM among generated (lower: more diverse)",
+                     "window_mmd": "window MMD to held-out (lower: closer)"}
+            lines += ["Mean ± std over seeds (each seed averaged over folds and parts). LL: held-out per-frame "
+                      "log-likelihood (a transformed model's is conditional on each sequence's own mean and scale: "
+                      "compare it only within one transform). SSIM and MMD: "
+                      f"{results['config'].get('num_generated', 0)} generated sequences against all held-out "
+                      "windows, in the model's coordinates.", "",
+                      "| method | " + " | ".join(names.values()) + " |", "|" + "---|" * (len(names) + 1)]
+            for method, row in seeds.items():
+                cells = [f"{row[k][0]:.3f} ± {row[k][1]:.3f}" if k in row else "–" for k in names]
+                lines.append("| " + " | ".join([label(method), *cells]) + " |")
+            lines.append("")
     return "\n".join(lines)
 
 

@@ -221,20 +221,22 @@ _FLOAT32_BASELINES = ("crbm", "erd")
 
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
                adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None,
-               centre: bool = False, scale_floor: float = 0.0):
+               centre: bool = False, scale_floor: float = 0.0, adversarial_options: dict | None = None):
     """Train one model kind (:mod:`posehmm.registry`) on model-space windows; returns the fitted model.
 
     ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
     baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD); ``init_model`` is the fitted
     HHMM-M an HHMM-A run starts from (else it fits its own); ``centre`` and ``scale_floor`` are the
-    HMM family's per-sequence transform options.
+    HMM family's per-sequence transform options; ``adversarial_options`` are extra
+    :class:`~posehmm.learn.adversarial.AdversarialConfig` fields for HHMM-A.
     """
     kind = registry.canonical(method)
     options = {"centre": True, "scale_floor": float(scale_floor)} if centre else {}
     if centre and not registry.model_class(kind).per_sequence_transform:
         raise InvalidValueError(f"centre: not supported by {kind}")
     if kind == "hhmm-a":
-        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs, **options)
+        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs, **options,
+                                **(adversarial_options or {}))
         return model.fit(list(train), init=init_model)
     if registry.info(kind).uses_states:
         return registry.create(kind, num_states=num_states, seed=seed, **options).fit(train)

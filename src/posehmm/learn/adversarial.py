@@ -63,6 +63,12 @@ __all__ = [
     "AdversarialConfig",
     "AdversarialInfo",
     "AdvState",
+    "standardise_batch",
+    "LEARNABLE",
+    "COMPARE",
+    "state_mean_path",
+    "moving_average",
+    "discriminator_view",
     "DISCRIMINATORS",
     "ESTIMATORS",
     "GENERATOR_LOSSES",
@@ -73,14 +79,21 @@ __all__ = [
     "gradient_variance",
     "init_discriminator",
     "HISTORY_FIELDS",
+    "LOSS_FIELDS",
+    "DIAGNOSTIC_FIELDS",
+    "epoch_diagnostics",
+    "velocity_log_spectrum",
 ]
 
 DISCRIMINATORS = ("hmm", "cnn")
 ESTIMATORS = ("score", "reparam", "pathwise")
 GENERATOR_LOSSES = ("nonsaturating", "minimax")
+COMPARE = ("frames", "mean_path")
+LEARNABLE = ("pi", "sigma", "eta", "mu0", "s0")
+"""Short names of the generator's parameters, in :class:`~posehmm.learn.generator.GeneratorParams` order."""
 CHECKPOINT_NAME = "adversarial_checkpoint.npz"
 CHECKPOINT_FORMAT = "posehmm.adversarial-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +120,30 @@ class AdversarialConfig:
         em_iters: Baum-Welch iterations of the pair's initialisation.
         cnn_hidden, cnn_kernel: width and temporal kernel of the CNN.
         cnn_learning_rate: Adam learning rate of the CNN (same decay and clipping).
+        centre: the per-sequence transform of the HMM family (``HHMM(centre=True)``): real
+            sequences are centred on their own channel means before training, and so is every
+            generated sequence before the discriminator sees it (differentiably, so the pathwise
+            gradient flows through it). The discriminator then judges the shape of the motion, not
+            a subject's posture offsets, which the transform removes at test time anyway.
+        scale_floor: with ``centre``, also divide each channel by ``max(its std, scale_floor)``.
+        smoothing: the discriminator sees real and generated sequences through a centred moving
+            average of this many frames (odd; 1 = as they are). An HMM's frames scatter
+            independently around their state means, so its motion is rougher than real motion
+            whatever the prior; smoothing hides that cue, which no hyperparameter of the prior can
+            change, and leaves the discriminator the state-level structure the prior governs.
+        learn: which generator parameters move (:data:`LEARNABLE`): ``pi`` (:math:`\\pi`), ``sigma``
+            (:math:`\\sigma`), ``eta`` (:math:`\\eta`), ``mu0`` (:math:`\\mu_0`), ``s0`` (:math:`s_0`);
+            the others keep their HHMM-M values.
+        anchor: weight :math:`\\lambda` of a quadratic pull towards the start (the HHMM-M solution),
+            :math:`\\tfrac\\lambda2\\lVert(\\mu_0-\\mu_0^{start})/s_0^{start}\\rVert^2` plus
+            :math:`\\tfrac\\lambda2\\lVert u-u^{start}\\rVert^2` for the other unconstrained parameters
+            :math:`u` (a trust region around the maximum-likelihood hyperparameters); 0 = none.
+        compare: what of a generated sequence the discriminator judges: ``"frames"``, the sampled
+            :math:`x_t = \\mu_{z_t} + \\sigma_{z_t}\\epsilon_t` (method.md §3.2), or ``"mean_path"``,
+            its noise-free state-mean path :math:`\\mu_{z_t}`, the quantity an imputation
+            :math:`\\sum_q\\gamma_t(q)\\mu_q` is made of (with ``smoothing`` to round its steps).
+            :math:`\\sigma` then gets no gradient and :math:`\\pi` the score of :math:`z_1`.
+            Needs ``estimator`` ``"pathwise"`` or ``"score"``.
     """
 
     discriminator: str = "hmm"
@@ -126,11 +163,18 @@ class AdversarialConfig:
     cnn_hidden: int = 32
     cnn_kernel: int = 5
     cnn_learning_rate: float = 1e-3
+    centre: bool = False
+    scale_floor: float = 0.0
+    smoothing: int = 1
+    learn: tuple[str, ...] = ("pi", "sigma", "eta", "mu0", "s0")
+    anchor: float = 0.0
+    compare: str = "frames"
 
     def validate(self) -> None:
         """Raise :class:`~posehmm.errors.InvalidValueError` naming the first bad field."""
         choices = {"discriminator": DISCRIMINATORS, "estimator": ESTIMATORS,
-                   "generator_loss": GENERATOR_LOSSES, "discriminator_init": ("fit", "copy")}
+                   "generator_loss": GENERATOR_LOSSES, "discriminator_init": ("fit", "copy"),
+                   "compare": COMPARE}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise InvalidValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
@@ -141,12 +185,26 @@ class AdversarialConfig:
                 raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.em_iters < 0:
             raise InvalidValueError(f"em_iters must be >= 0, got {self.em_iters}")
+        if not (math.isfinite(float(self.scale_floor)) and self.scale_floor >= 0):
+            raise InvalidValueError(f"scale_floor must be a finite number >= 0, got {self.scale_floor}")
+        if self.scale_floor > 0 and not self.centre:
+            raise InvalidValueError("scale_floor > 0 needs centre=True")
         for name in ("learning_rate", "decay_rate", "log_scale_factor", "clip", "cnn_learning_rate"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise InvalidValueError(f"{name} must be a positive finite number, got {v}")
         if not (0.0 <= self.momentum < 1.0):
             raise InvalidValueError(f"momentum must be in [0, 1), got {self.momentum}")
+        if self.compare == "mean_path" and self.estimator == "reparam":
+            raise InvalidValueError("compare='mean_path' needs estimator 'pathwise' or 'score' (the reparam "
+                                    "estimator differentiates the frames' density, which a mean path does not have)")
+        bad = [k for k in self.learn if k not in LEARNABLE]
+        if bad or not self.learn:
+            raise InvalidValueError(f"learn must name some of {', '.join(LEARNABLE)}, got {list(self.learn)}")
+        if not (math.isfinite(float(self.anchor)) and self.anchor >= 0):
+            raise InvalidValueError(f"anchor must be a finite number >= 0, got {self.anchor}")
+        if int(self.smoothing) < 1 or self.smoothing % 2 == 0:
+            raise InvalidValueError(f"smoothing must be an odd number >= 1, got {self.smoothing}")
         if self.cnn_kernel % 2 == 0:
             raise InvalidValueError(f"cnn_kernel must be odd, got {self.cnn_kernel}")
 
@@ -154,6 +212,7 @@ class AdversarialConfig:
         """Fields a resumed run must share with the checkpoint (all but ``epochs``)."""
         d = dataclasses.asdict(self)
         d.pop("epochs")
+        d["learn"] = list(d["learn"])             # as JSON gives it back
         return d
 
 
@@ -187,6 +246,11 @@ class AdversarialInfo(NamedTuple):
         seconds: wall time of the epochs run in this call (excluding initialisation).
         discriminator: the final discriminator parameters.
         config: the :class:`AdversarialConfig` used.
+        diagnostics: ``{field: (num_epochs,) array}`` for every field of :data:`DIAGNOSTIC_FIELDS`
+            (gradient norms, the hyperparameters' distance from their start, generated-sample
+            statistics against the real data; see :func:`epoch_diagnostics`).
+        spectrum_real: ``(F,)`` mean log power spectrum of the real sequences' velocities.
+        spectrum_generated: ``(num_epochs, F)`` the same for generated sequences after each epoch.
     """
 
     d_loss: np.ndarray
@@ -200,17 +264,41 @@ class AdversarialInfo(NamedTuple):
     seconds: float
     discriminator: Any
     config: AdversarialConfig
+    diagnostics: dict = {}
+    spectrum_real: np.ndarray | None = None
+    spectrum_generated: np.ndarray | None = None
 
     def history(self) -> list[dict]:
-        """One JSON-ready dict per epoch (for ``--json`` and logs)."""
-        return [{"epoch": e + 1, "d_loss": float(self.d_loss[e]), "g_loss": float(self.g_loss[e]),
-                 "d_accuracy_real": float(self.d_accuracy_real[e]),
-                 "d_accuracy_fake": float(self.d_accuracy_fake[e]),
-                 "d_skipped": int(self.d_skipped[e]), "g_skipped": int(self.g_skipped[e])}
-                for e in range(self.num_epochs)]
+        """One JSON-ready dict per epoch (for ``--json`` and logs): the losses, accuracies, skip
+        counts and every diagnostic."""
+        rows = []
+        for e in range(self.num_epochs):
+            row = {"epoch": e + 1, "d_loss": float(self.d_loss[e]), "g_loss": float(self.g_loss[e]),
+                   "d_accuracy_real": float(self.d_accuracy_real[e]),
+                   "d_accuracy_fake": float(self.d_accuracy_fake[e]),
+                   "d_skipped": int(self.d_skipped[e]), "g_skipped": int(self.g_skipped[e])}
+            row.update({k: float(v[e]) for k, v in self.diagnostics.items()})
+            rows.append(row)
+        return rows
+
+    def log(self) -> dict:
+        """Everything for a training log (``posehmm fit --log-dir``): config, per-epoch history and
+        the velocity spectra, JSON-ready."""
+        return {"config": dataclasses.asdict(self.config), "num_epochs": self.num_epochs,
+                "resumed_from": self.resumed_from, "seconds": self.seconds, "history": self.history(),
+                "spectrum_real": None if self.spectrum_real is None else np.asarray(self.spectrum_real).tolist(),
+                "spectrum_generated": None if self.spectrum_generated is None
+                else np.asarray(self.spectrum_generated).tolist()}
 
 
-HISTORY_FIELDS = ("d_loss", "g_loss", "d_accuracy_real", "d_accuracy_fake", "d_skipped", "g_skipped")
+LOSS_FIELDS = ("d_loss", "g_loss", "d_accuracy_real", "d_accuracy_fake", "d_skipped", "g_skipped")
+DIAGNOSTIC_FIELDS = ("g_grad_norm", "d_grad_norm", "shift_prior_means", "shift_prior_log_scale",
+                     "shift_log_concentration", "shift_log_sigma", "shift_initial", "prior_scale_mean", "sigma_mean",
+                     "sample_mean_error", "sample_log_var_ratio", "sample_velocity_log_ratio",
+                     "velocity_spectrum_distance")
+"""Per-epoch diagnostics beyond the losses (:func:`epoch_diagnostics`; the two gradient norms are
+the epoch's mean over minibatches of the raw, unclipped gradient's global norm)."""
+HISTORY_FIELDS = LOSS_FIELDS + DIAGNOSTIC_FIELDS
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,6 +317,48 @@ def _disc_loss_and_grad(kind: str, disc, xr, mr, xf, mf):
     return _cnn.cnn_loss_and_grad(disc, xr, mr, xf, mf)
 
 
+def standardise_batch(x, mask, centre: bool, scale_floor: float):
+    """The per-sequence transform on a padded batch ``x (N, T, D)``, ``mask (N, T)``: each channel of
+    each sequence minus its mean over the valid frames, divided by ``max(its std, scale_floor)``
+    when ``scale_floor > 0`` (the batched, differentiable form of
+    :func:`posehmm.models.base.centre_on_observed` with every entry observed). Padding stays 0."""
+    if not centre:
+        return x
+    w = mask[..., None].astype(x.dtype)
+    count = jnp.maximum(jnp.sum(w, axis=1, keepdims=True), 1.0)
+    mean = jnp.sum(x * w, axis=1, keepdims=True) / count
+    out = (x - mean) * w
+    if scale_floor > 0:
+        var = jnp.sum(out ** 2, axis=1, keepdims=True) / count
+        out = out / jnp.sqrt(jnp.maximum(var, scale_floor ** 2))     # max(std, floor), with a finite gradient
+    return out
+
+
+def moving_average(x, mask, width: int):
+    """Centred moving average over ``width`` (odd) frames of a padded batch ``x (N, T, D)``,
+    ``mask (N, T)``, over the valid frames in each window only (the ends average fewer frames);
+    padding stays 0."""
+    if width <= 1:
+        return x
+    h = width // 2
+    w = mask[..., None].astype(x.dtype)
+    xp = jnp.pad(x * w, ((0, 0), (h, h), (0, 0)))
+    wp = jnp.pad(w, ((0, 0), (h, h), (0, 0)))
+    t = x.shape[1]
+    total = sum(xp[:, k:k + t] for k in range(width))
+    count = sum(wp[:, k:k + t] for k in range(width))
+    return jnp.where(mask[..., None], total / jnp.maximum(count, 1.0), 0.0)
+
+
+def discriminator_view(x, mask, *, centre: bool = False, scale_floor: float = 0.0, smoothing: int = 1,
+                       transformed: bool = False):
+    """What the discriminator sees of a padded batch: :func:`standardise_batch` (unless
+    ``transformed``: real sequences are transformed once, up front), then :func:`moving_average`."""
+    if not transformed:
+        x = standardise_batch(x, mask, centre, scale_floor)
+    return moving_average(x, mask, smoothing)
+
+
 def _loss_from_logit(logit, generator_loss: str):
     # The generator minimises E[L]: -log D (non-saturating) or log(1 - D) (minimax).
     if generator_loss == "nonsaturating":
@@ -237,14 +367,18 @@ def _loss_from_logit(logit, generator_loss: str):
 
 
 def generator_losses(kind: str, disc, x, mask, *, generator_loss: str = "nonsaturating",
-                     with_grad: bool = False):
+                     with_grad: bool = False, centre: bool = False, scale_floor: float = 0.0,
+                     smoothing: int = 1):
     """Per-sequence generator loss :math:`L(X_n)` under discriminator ``disc`` (``kind`` ``"hmm"`` or
-    ``"cnn"``), for a batch ``x (N, T, D)``, ``mask (N, T)``.
+    ``"cnn"``), for a batch ``x (N, T, D)``, ``mask (N, T)``; the discriminator sees
+    :func:`discriminator_view` of ``x``.
 
-    Returns ``(losses (N,), dloss_dx (N, T, D) or None)``; the gradient only if ``with_grad``.
+    Returns ``(losses (N,), dloss_dx (N, T, D) or None)``; the gradient (with respect to the
+    untransformed ``x``) only if ``with_grad``.
     """
     def one(xn, mn):
-        return _loss_from_logit(_disc_logit(kind, disc, xn, mn), generator_loss)
+        xt = discriminator_view(xn[None], mn[None], centre=centre, scale_floor=scale_floor, smoothing=smoothing)[0]
+        return _loss_from_logit(_disc_logit(kind, disc, xt, mn), generator_loss)
 
     if with_grad:
         losses, gx = jax.vmap(jax.value_and_grad(one))(x, mask)
@@ -283,7 +417,8 @@ def _batch_rows(a, n):
 
 
 def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses, dloss_dx=None, *,
-                       estimator: str = "pathwise", valid=None) -> tuple[GeneratorParams, jax.Array]:
+                       estimator: str = "pathwise", valid=None, mean_path: bool = False
+                       ) -> tuple[GeneratorParams, jax.Array]:
     """Monte Carlo estimate of :math:`\\nabla_\\alpha \\mathbb E_{\\theta, X \\sim G_\\alpha}[L(X)]` from one batch.
 
     Args:
@@ -302,13 +437,17 @@ def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses
         loss or gradient is left out of both the mean and the others' baselines.
     """
     return generator_gradients(gen, batch, mask, losses, dloss_dx, estimators=(estimator,),
-                               valid=valid)[estimator]
+                               valid=valid, mean_path=mean_path)[estimator]
 
 
 def generator_gradients(gen: GeneratorParams, batch: GeneratedBatch, mask, losses, dloss_dx=None, *,
-                        estimators: tuple[str, ...] = ESTIMATORS, valid=None) -> dict:
+                        estimators: tuple[str, ...] = ESTIMATORS, valid=None, mean_path: bool = False) -> dict:
     """:func:`generator_gradient` for several estimators on the same draws, sharing the per-sample
-    HMM gradients: ``{estimator: (grad, valid)}``."""
+    HMM gradients: ``{estimator: (grad, valid)}``.
+
+    With ``mean_path`` the loss was computed on ``batch.x`` = the state-mean path
+    :math:`\\mu_{z_t}` (a function of :math:`\\theta` and :math:`Z` only): :math:`\\pi` then gets
+    the score of the initial state, :math:`e_{z_1} - \\pi`, and :math:`\\sigma` nothing."""
     for estimator in estimators:
         if estimator not in ESTIMATORS:
             raise InvalidValueError(f"estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
@@ -320,6 +459,12 @@ def generator_gradients(gen: GeneratorParams, batch: GeneratedBatch, mask, losse
     mask = jnp.asarray(mask, bool)
     prior, g_logits, g_kappa, g_mu = jax.vmap(_sample_terms, in_axes=(None, 0, 0, 0, 0))(
         gen, batch.log_transition, batch.means, batch.x, mask)
+    if mean_path:
+        if "reparam" in estimators:
+            raise InvalidValueError("mean_path gradients need estimator 'pathwise' or 'score'")
+        q = gen.prior_means.shape[0]
+        g_logits = jax.nn.one_hot(batch.states[:, 0], q, dtype=dtype) - jax.nn.softmax(gen.initial_logits)[None]
+        g_kappa = jnp.zeros_like(g_kappa)
     valid0 = jnp.isfinite(losses)
     if valid is not None:
         valid0 = valid0 & jnp.asarray(valid, bool)
@@ -409,6 +554,14 @@ class _StepMetrics(NamedTuple):
     d_skipped: jax.Array
     g_loss: jax.Array
     g_skipped: jax.Array
+    g_grad_norm: jax.Array
+    d_grad_norm: jax.Array
+
+
+def state_mean_path(batch: GeneratedBatch, mask) -> jax.Array:
+    """``(N, T, D)`` the state-mean path :math:`\\mu_{n, z_{nt}}` of generated sequences (0 on padding)."""
+    path = jnp.take_along_axis(batch.means, batch.states[..., None], axis=1)
+    return jnp.where(mask[..., None], path, jnp.zeros_like(path))
 
 
 def _draw(key, gen, mask):
@@ -418,24 +571,48 @@ def _draw(key, gen, mask):
     return fake._replace(x=x)
 
 
-def _step(state: AdvState, x_all, m_all, idx, key, cfg: AdversarialConfig, steps_per_epoch: int):
+def _global_norm(tree) -> jax.Array:
+    return jnp.sqrt(sum(jnp.sum(leaf ** 2) for leaf in jax.tree_util.tree_leaves(tree)))
+
+
+def _anchor_and_freeze(grads: GeneratorParams, gen: GeneratorParams, start: GeneratorParams,
+                       cfg: AdversarialConfig) -> GeneratorParams:
+    """Add the ``anchor`` pull towards ``start`` and zero the parameters ``learn`` leaves out."""
+    out = []
+    for short, name in zip(LEARNABLE, GeneratorParams._fields):
+        g, u, u0 = getattr(grads, name), getattr(gen, name), getattr(start, name)
+        if cfg.anchor > 0:
+            pull = (u - u0) / jnp.exp(2.0 * start.prior_log_scale) if name == "prior_means" else u - u0
+            g = g + cfg.anchor * pull
+        out.append(g if short in cfg.learn else jnp.zeros_like(g))
+    return GeneratorParams(*out)
+
+
+def _step(state: AdvState, x_all, m_all, idx, key, start: GeneratorParams, cfg: AdversarialConfig,
+          steps_per_epoch: int):
     kind = cfg.discriminator
-    xr, mr = x_all[idx], m_all[idx]
+    xr, mr = x_all[idx], m_all[idx]          # x_all: the real sequences as the discriminator sees them
     b = idx.shape[0]
     # Fresh generated sequences for both players in one draw (paired with the real lengths): the
     # first half for the discriminator step, the second for the generator step.
     both = _draw(key, state.generator, jnp.concatenate([mr, mr], axis=0))
+    if cfg.compare == "mean_path":
+        both = both._replace(x=state_mean_path(both, jnp.concatenate([mr, mr], axis=0)))
     fake_d = jax.tree_util.tree_map(lambda a: a[:b], both)
     fake = jax.tree_util.tree_map(lambda a: a[b:], both)
-    d_grads, d_stats = _disc_loss_and_grad(kind, state.discriminator, xr, mr, fake_d.x, mr)
+    xd = discriminator_view(fake_d.x, mr, centre=cfg.centre, scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
+    d_grads, d_stats = _disc_loss_and_grad(kind, state.discriminator, xr, mr, xd, mr)
     d_opt = _discriminator_optimizer(state.discriminator, cfg, steps_per_epoch)
     with jax.numpy_dtype_promotion("standard"):  # optax mixes its int32 step count with floats
         upd, d_opt_state = d_opt.update(d_grads, state.discriminator_opt, state.discriminator)
     disc = optax.apply_updates(state.discriminator, upd)
     # Generator step against the updated discriminator.
     losses, gx = generator_losses(kind, disc, fake.x, mr, generator_loss=cfg.generator_loss,
-                                  with_grad=cfg.estimator == "pathwise")
-    g_grads, valid = generator_gradient(state.generator, fake, mr, losses, gx, estimator=cfg.estimator)
+                                  with_grad=cfg.estimator == "pathwise", centre=cfg.centre,
+                                  scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
+    g_grads, valid = generator_gradient(state.generator, fake, mr, losses, gx, estimator=cfg.estimator,
+                                        mean_path=cfg.compare == "mean_path")
+    g_grads = _anchor_and_freeze(g_grads, state.generator, start, cfg)
     g_opt = _generator_optimizer(state.generator, cfg, steps_per_epoch)
     with jax.numpy_dtype_promotion("standard"):
         upd, g_opt_state = g_opt.update(g_grads, state.generator_opt, state.generator)
@@ -443,11 +620,84 @@ def _step(state: AdvState, x_all, m_all, idx, key, cfg: AdversarialConfig, steps
     dtype = losses.dtype
     g_loss = jnp.sum(jnp.where(valid, losses, jnp.zeros_like(losses))) / jnp.maximum(jnp.sum(valid), 1).astype(dtype)
     metrics = _StepMetrics(d_stats.loss, d_stats.accuracy_real, d_stats.accuracy_fake, d_stats.num_skipped,
-                           g_loss, jnp.sum(~valid).astype(jnp.int32))
+                           g_loss, jnp.sum(~valid).astype(jnp.int32), _global_norm(g_grads), _global_norm(d_grads))
     return AdvState(gen, disc, g_opt_state, d_opt_state), metrics
 
 
 _train_step = jax.jit(_step, static_argnames=("cfg", "steps_per_epoch"))
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-epoch diagnostics
+
+
+def velocity_log_spectrum(x, mask):
+    """``(F,)`` mean over sequences and channels of the log power spectrum of the velocities
+    :math:`x_{t+1} - x_t` of a padded batch ``x (N, T, D)``, ``mask (N, T)`` (invalid frames and
+    their differences are zero, so sequences shorter than ``T`` are zero-padded), ``F = T // 2``."""
+    m = mask[:, 1:] & mask[:, :-1]
+    v = jnp.where(m[..., None], x[:, 1:] - x[:, :-1], 0.0)
+    count = jnp.maximum(jnp.sum(m, axis=1), 1).astype(x.dtype)
+    power = jnp.abs(jnp.fft.rfft(v, axis=1)) ** 2 / count[:, None, None]
+    return jnp.log(jnp.mean(power, axis=(0, 2)) + jnp.finfo(x.dtype).tiny)
+
+
+def _moments(x, mask):
+    w = mask[..., None].astype(x.dtype)
+    count = jnp.maximum(jnp.sum(w, axis=(0, 1)), 1.0)
+    mean = jnp.sum(x * w, axis=(0, 1)) / count
+    var = jnp.sum(((x - mean) * w) ** 2, axis=(0, 1)) / count
+    mv = (mask[:, 1:] & mask[:, :-1])[..., None].astype(x.dtype)
+    vel = jnp.sum(((x[:, 1:] - x[:, :-1]) * mv) ** 2, axis=(0, 1)) / jnp.maximum(jnp.sum(mv, axis=(0, 1)), 1.0)
+    return mean, var, vel
+
+
+@partial(jax.jit, static_argnames=("centre", "scale_floor"))
+def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real, m_real, *,
+                      centre: bool = False, scale_floor: float = 0.0) -> tuple[dict, jax.Array]:
+    """How far the generator has moved and how its samples compare with the real data.
+
+    Draws one generated sequence per real one (same lengths; the per-sequence transform applied
+    as the discriminator sees it) and returns ``(stats, spectrum)``:
+
+    * ``shift_prior_means``: RMS of :math:`(\\mu_0 - \\mu_0^{start}) / s_0^{start}`;
+    * ``shift_prior_log_scale``, ``shift_log_concentration``, ``shift_log_sigma``: RMS change of
+      :math:`\\log s_0`, :math:`\\log\\eta`, :math:`\\log\\sigma`; ``shift_initial``: total
+      variation between :math:`\\pi` and its start;
+    * ``prior_scale_mean``, ``sigma_mean``: mean :math:`s_0` and :math:`\\sigma` (is the prior
+      tight enough to matter against the emission noise?);
+    * ``sample_mean_error``: RMS over channels of the pooled mean difference, in real standard deviations;
+    * ``sample_log_var_ratio``: RMS over channels of :math:`\\log(\\mathrm{var}_G/\\mathrm{var}_{data})`;
+    * ``sample_velocity_log_ratio``: mean over channels of :math:`\\log(E|\\Delta x_G|^2/E|\\Delta x_{data}|^2)`
+      (positive: generated motion is rougher than real motion);
+    * ``velocity_spectrum_distance``: RMS over frequencies of the difference of the
+      :func:`velocity_log_spectrum` of generated and real data;
+
+    and ``spectrum``, the generated sequences' ``(F,)`` velocity log spectrum.
+    """
+    fake = standardise_batch(_draw(key, gen, m_real).x, m_real, centre, scale_floor)
+    s0 = jnp.exp(start.prior_log_scale)
+    rms = lambda a: jnp.sqrt(jnp.mean(a ** 2))  # noqa: E731
+    mr, vr, velr = _moments(x_real, m_real)
+    mf, vf, velf = _moments(fake, m_real)
+    tiny = jnp.finfo(x_real.dtype).tiny
+    sr = velocity_log_spectrum(x_real, m_real)
+    sf = velocity_log_spectrum(fake, m_real)
+    stats = {
+        "shift_prior_means": rms((gen.prior_means - start.prior_means) / s0),
+        "shift_prior_log_scale": rms(gen.prior_log_scale - start.prior_log_scale),
+        "shift_log_concentration": rms(gen.log_concentration - start.log_concentration),
+        "shift_log_sigma": rms(gen.log_sigma - start.log_sigma),
+        "shift_initial": 0.5 * jnp.sum(jnp.abs(jax.nn.softmax(gen.initial_logits)
+                                               - jax.nn.softmax(start.initial_logits))),
+        "prior_scale_mean": jnp.mean(jnp.exp(gen.prior_log_scale)),
+        "sigma_mean": jnp.mean(jnp.exp(gen.log_sigma)),
+        "sample_mean_error": rms((mf - mr) / jnp.sqrt(vr + tiny)),
+        "sample_log_var_ratio": rms(jnp.log((vf + tiny) / (vr + tiny))),
+        "sample_velocity_log_ratio": jnp.mean(jnp.log((velf + tiny) / (velr + tiny))),
+        "velocity_spectrum_distance": rms(sf - sr),
+    }
+    return stats, sf
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,15 +768,20 @@ def _as_batch(sequences, mask, dtype):
 
 
 def init_discriminator(key: jax.Array, gen: GeneratorParams, x, mask, cfg: AdversarialConfig, *, seed: int):
-    """The initial discriminator for real batch ``(x (N, T, D), mask (N, T))``: the HMM pair of
+    """The initial discriminator for real batch ``(x (N, T, D), mask (N, T))`` (as the discriminator
+    sees it, :func:`discriminator_view`): the HMM pair of
     :func:`~posehmm.learn.discriminator.init_hmm_pair` (its :math:`\\phi^-` fitted to ``N``
     sequences from ``gen`` with the real lengths) or a freshly initialised CNN."""
     dtype = jnp.result_type(gen.prior_means)
     if cfg.discriminator == "cnn":
         return _cnn.TemporalCNN(x.shape[-1], key=key, hidden=cfg.cnn_hidden, kernel_size=cfg.cnn_kernel,
                                 dtype=dtype)
-    fake = _draw(key, gen, jnp.asarray(mask, bool))
-    return _hmmd.init_hmm_pair((x, mask), (np.asarray(fake.x), mask), cfg.discriminator_states, seed=seed,
+    m = jnp.asarray(mask, bool)
+    drawn = _draw(key, gen, m)
+    fake = discriminator_view(state_mean_path(drawn, m) if cfg.compare == "mean_path" else drawn.x, m,
+                              centre=cfg.centre, scale_floor=cfg.scale_floor,
+                              smoothing=cfg.smoothing)
+    return _hmmd.init_hmm_pair((x, mask), (np.asarray(fake), mask), cfg.discriminator_states, seed=seed,
                                em_iters=cfg.em_iters, negative=cfg.discriminator_init)
 
 
@@ -538,17 +793,19 @@ def _fingerprint(x, m) -> str:
     return h.hexdigest()
 
 
-def _save_checkpoint(path: Path, state: AdvState, history: dict, meta: dict) -> None:
+def _save_checkpoint(path: Path, state: AdvState, history: dict, meta: dict, start: GeneratorParams) -> None:
     leaves = jax.tree_util.tree_leaves(state)
     arrays = {f"leaf_{i:04d}": np.asarray(a) for i, a in enumerate(leaves)}
     for k, v in history.items():
         arrays[f"history_{k}"] = np.asarray(v)
+    for k in GeneratorParams._fields:
+        arrays[f"start_{k}"] = np.asarray(getattr(start, k))
     arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_savez(path, arrays)
 
 
-def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvState, dict, int]:
+def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvState, dict, int, GeneratorParams]:
     try:
         with np.load(path, allow_pickle=False) as z:
             files = dict(z.items())
@@ -574,8 +831,12 @@ def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvSta
         restored.append(jnp.asarray(a))
     if f"leaf_{len(leaves):04d}" in files:
         raise ModelFileError(f"{path}: checkpoint holds more arrays than this configuration expects")
-    history = {k: list(files[f"history_{k}"]) for k in HISTORY_FIELDS}
-    return jax.tree_util.tree_unflatten(treedef, restored), history, int(saved["epoch"])
+    try:
+        history = {k: list(files[f"history_{k}"]) for k in (*HISTORY_FIELDS, "spectrum_generated")}
+        start = GeneratorParams(*(jnp.asarray(files[f"start_{k}"]) for k in GeneratorParams._fields))
+    except KeyError as exc:
+        raise ModelFileError(f"{path}: checkpoint lacks {exc.args[0]}") from None
+    return jax.tree_util.tree_unflatten(treedef, restored), history, int(saved["epoch"]), start
 
 
 def _template_state(cfg: AdversarialConfig, gen: GeneratorParams, d: int, steps: int) -> AdvState:
@@ -593,7 +854,8 @@ def _template_state(cfg: AdversarialConfig, gen: GeneratorParams, d: int, steps:
 
 
 def _init_from_hhmm_m(x, m, num_states, seed, dtype):
-    """HHMM-M (Algorithm 1, :mod:`posehmm.learn.empirical_bayes`) with its defaults: the §3.2 start."""
+    """HHMM-M (Algorithm 1, :mod:`posehmm.learn.empirical_bayes`) with its defaults: the §3.2 start
+    (on the already transformed sequences, when the transform is on)."""
     from .empirical_bayes import EBConfig, fit_empirical_bayes
 
     seqs = [x[n][m[n]] for n in range(x.shape[0])]
@@ -667,6 +929,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     else:
         dtype = jnp.result_type(float)
     x, m = _as_batch(sequences, mask, np.dtype(dtype))
+    x = np.asarray(standardise_batch(jnp.asarray(x), jnp.asarray(m), cfg.centre, cfg.scale_floor))
     n, t_max, d = x.shape
     if saved is not None and num_states is not None and isinstance(saved.get("num_states"), int) \
             and int(num_states) != saved["num_states"]:
@@ -689,15 +952,19 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     meta = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "config": cfg.resume_key(),
             "seed": int(seed), "data": _fingerprint(x, m), "dtype": str(np.dtype(dtype)),
             "num_states": int(gen.prior_means.shape[0]), "emission_dim": int(d)}
-    history: dict = {k: [] for k in HISTORY_FIELDS}
+    history: dict = {k: [] for k in (*HISTORY_FIELDS, "spectrum_generated")}
     start = 0
+    gen_start = gen
+    x_view = np.asarray(discriminator_view(jnp.asarray(x), jnp.asarray(m), smoothing=cfg.smoothing, transformed=True))
     if resume and ckpt.exists():
-        state, history, start = _load_checkpoint(ckpt, _template_state(cfg, gen, d, steps), meta)
+        state, history, start, gen_start = _load_checkpoint(ckpt, _template_state(cfg, gen, d, steps), meta)
     else:
-        disc = init_discriminator(k_init, gen, x, m, cfg, seed=int(seed))
+        disc = init_discriminator(k_init, gen, x_view, m, cfg, seed=int(seed))
         state = AdvState(gen, disc, _generator_optimizer(gen, cfg, steps).init(gen),
                          _discriminator_optimizer(disc, cfg, steps).init(disc))
-    x_dev, m_dev = jnp.asarray(x), jnp.asarray(m)
+    x_dev, m_dev, x_view_dev = jnp.asarray(x), jnp.asarray(m), jnp.asarray(x_view)
+    k_diag = jax.random.fold_in(root, 0x5EED)      # the same draws every epoch: smooth curves
+    spectrum_real = np.asarray(velocity_log_spectrum(x_dev, m_dev))
     step_cfg = dataclasses.replace(cfg, epochs=1)  # the step does not depend on the epoch count: one compile
 
     bar = progress_bar(total=cfg.epochs, initial=min(start, cfg.epochs), desc=f"HHMM-A ({cfg.discriminator})",
@@ -711,8 +978,8 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
             acc = []
             for s in range(steps):
                 idx = perm[s * b:(s + 1) * b]
-                state, metrics = _train_step(state, x_dev, m_dev, idx, jax.random.fold_in(k_epoch, s),
-                                             cfg=step_cfg, steps_per_epoch=steps)
+                state, metrics = _train_step(state, x_view_dev, m_dev, idx, jax.random.fold_in(k_epoch, s),
+                                             gen_start, cfg=step_cfg, steps_per_epoch=steps)
                 acc.append(metrics)
             acc = jax.device_get(acc)
             row = {"d_loss": float(np.mean([a.d_loss for a in acc])),
@@ -720,11 +987,17 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
                    "d_accuracy_real": float(np.mean([a.d_accuracy_real for a in acc])),
                    "d_accuracy_fake": float(np.mean([a.d_accuracy_fake for a in acc])),
                    "d_skipped": int(np.sum([a.d_skipped for a in acc])),
-                   "g_skipped": int(np.sum([a.g_skipped for a in acc]))}
+                   "g_skipped": int(np.sum([a.g_skipped for a in acc])),
+                   "g_grad_norm": float(np.mean([a.g_grad_norm for a in acc])),
+                   "d_grad_norm": float(np.mean([a.d_grad_norm for a in acc]))}
+            stats, spectrum = epoch_diagnostics(state.generator, gen_start, k_diag, x_dev, m_dev, centre=cfg.centre,
+                                                scale_floor=float(cfg.scale_floor))
+            row.update({k: float(v) for k, v in jax.device_get(stats).items()})
             for k in HISTORY_FIELDS:
                 history[k].append(row[k])
+            history["spectrum_generated"].append(np.asarray(spectrum))
             if ckpt is not None:
-                _save_checkpoint(ckpt, state, history, {**meta, "epoch": epoch + 1})
+                _save_checkpoint(ckpt, state, history, {**meta, "epoch": epoch + 1}, gen_start)
             bar.set_postfix(D=f"{row['d_loss']:.3f}", G=f"{row['g_loss']:.3f}",
                             acc_real=f"{row['d_accuracy_real']:.2f}", acc_fake=f"{row['d_accuracy_fake']:.2f}")
             bar.update(1)
@@ -739,5 +1012,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
         d_accuracy_real=np.asarray(history["d_accuracy_real"], float),
         d_accuracy_fake=np.asarray(history["d_accuracy_fake"], float),
         d_skipped=np.asarray(history["d_skipped"], np.int64), g_skipped=np.asarray(history["g_skipped"], np.int64),
-        num_epochs=num_epochs, resumed_from=start, seconds=seconds, discriminator=state.discriminator, config=cfg)
+        num_epochs=num_epochs, resumed_from=start, seconds=seconds, discriminator=state.discriminator, config=cfg,
+        diagnostics={k: np.asarray(history[k], float) for k in DIAGNOSTIC_FIELDS}, spectrum_real=spectrum_real,
+        spectrum_generated=np.asarray(history["spectrum_generated"], float).reshape(num_epochs, -1))
     return to_hyper(state.generator), info

@@ -486,21 +486,16 @@ class AdversarialHHMM(HHMM):
     per-epoch history is in ``extra`` (saved with the model).
     """
 
-    per_sequence_transform = False         # its discriminator would see transformed real, raw generated data
-
     def __init__(self, num_states: int = 10, *, discriminator: str = "hmm", epochs: int = 120,
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
         from ..learn.adversarial import AdversarialConfig
 
-        adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs"}
+        adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs", "centre", "scale_floor"}
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
         super().__init__(num_states, dtype=dtype, **config)
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
                                     "has none (fit an HHMM with tie_means instead)")
-        if self.config.centre:
-            raise InvalidValueError("AdversarialHHMM does not support centre yet: its discriminator would compare "
-                                    "transformed real windows with untransformed generated ones")
         self.discriminator, self.epochs = discriminator, int(epochs)
         self.checkpoint_dir, self.resume = checkpoint_dir, bool(resume)
 
@@ -510,15 +505,19 @@ class AdversarialHHMM(HHMM):
         ``callback(step, value)`` is called after every HHMM-M iteration and every adversarial epoch
         (``value`` = the discriminator loss :math:`-V`).
         """
-        from ..learn.adversarial import CHECKPOINT_NAME, HISTORY_FIELDS, fit_adversarial
+        from ..learn.adversarial import CHECKPOINT_NAME, LOSS_FIELDS, fit_adversarial
 
         t0 = time.perf_counter()
         q, seed = self.config.num_states, self.config.seed
         ckpt = Path(self.checkpoint_dir) / CHECKPOINT_NAME if self.checkpoint_dir is not None else None
         start = None
         if init is not None:
-            if not isinstance(init, HHMM) or not init.is_fitted or init.tied_means is not None or init.config.centre:
-                raise InvalidValueError("init must be a fitted HHMM without tied means or centre (the HHMM-M start)")
+            if not isinstance(init, HHMM) or not init.is_fitted or init.tied_means is not None:
+                raise InvalidValueError("init must be a fitted HHMM without tied means (the HHMM-M start)")
+            if (init.config.centre, init.config.scale_floor) != (self.config.centre, self.config.scale_floor):
+                raise InvalidValueError(f"init uses centre={init.config.centre}, scale_floor={init.config.scale_floor} "
+                                        f"but this model centre={self.config.centre}, "
+                                        f"scale_floor={self.config.scale_floor}: the start must see the same transform")
             if init.num_states != q:
                 raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
         if not (self.resume and ckpt is not None and ckpt.exists()):
@@ -535,11 +534,14 @@ class AdversarialHHMM(HHMM):
         hyper, info = fit_adversarial(list(sequences), start, seed=seed, num_states=q,
                                       discriminator=self.discriminator, epochs=self.epochs,
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,
-                                      progress=progress, **self.adversarial_options)
+                                      progress=progress, centre=self.config.centre,
+                                      scale_floor=self.config.scale_floor if self.config.centre else 0.0,
+                                      **self.adversarial_options)
         self.hyper = _checked_hyper(hyper)
         self.tied_means = None
         self.train_theta = None
         self.info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
                             time.perf_counter() - t0, info)
-        self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in HISTORY_FIELDS}
+        self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in LOSS_FIELDS}
+        self.extra.update({f"adversarial_{k}": np.asarray(v) for k, v in info.diagnostics.items()})
         return self

@@ -2,13 +2,14 @@
 
 * :mod:`posehmm.viz.animate`: stick-figure animations (GIF/MP4) and key-frame strips (PNG).
 * :mod:`posehmm.viz.reconstruction`: true and imputed traces of a reconstruction (PNG/PDF/SVG).
+* :mod:`posehmm.viz.training`: the adversarial learner's training curves (PNG/PDF/SVG).
 """
 
 from __future__ import annotations
 
 import importlib
 
-__all__ = ["animate", "reconstruction"]
+__all__ = ["animate", "reconstruction", "training"]
 
 
 def __getattr__(name: str):
