@@ -264,7 +264,7 @@ def test_loso_folds_hold_out_each_subject_and_keep_back_one_trial_per_training_s
 def test_loso_runs_and_reports_same_and_cross_subject(data_root):
     from posehmm.experiments.loso import LosoConfig, loso_tables, run_loso
 
-    cfg = LosoConfig(actions=("running",), methods=("hmm",), num_states=3)
+    cfg = LosoConfig(actions=("running",), methods=("hmm",), num_states=3, seeds=(0, 1), num_generated=6)
     res = run_loso(data_root, cfg)
     assert [f["held_out"] for f in res["folds"]] == ["02", "09", "35"]
     summary = res["summary"]["running"]
@@ -274,6 +274,15 @@ def test_loso_runs_and_reports_same_and_cross_subject(data_root):
         assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
     text = loso_tables(res)
     assert "| HMM + centring | cross-subject |" in text and "| HMM + standardising | same-subject |" in text
+    # mean ± std over seeds of each seed's fold mean, recomputed from the runs
+    seeds = res["seed_summary"]["running"]["hmm+standardise"]
+    runs = [r for r in res["runs"] if r["method"] == "hmm+standardise"]
+    per_seed = [np.mean([np.mean([p["cross_subject"]["pcc"] for p in r["parts"].values()])
+                         for r in runs if r["seed"] == s]) for s in (0, 1)]
+    np.testing.assert_allclose(seeds["pcc_cross"][:2], [np.mean(per_seed), np.std(per_seed)], rtol=1e-12)
+    assert seeds["pcc_cross"][2] == 2 and seeds["ll_cross"][0] < 0
+    assert all(0 < r["synthesis"]["ssim_vs_generated"] <= 1 for r in runs)
+    assert "Mean ± std over seeds" in text and "± " in text
 
 
 @pytest.mark.slow
