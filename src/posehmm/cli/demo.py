@@ -17,6 +17,9 @@ def register(sub) -> None:
     p.add_argument("--out", default="posehmm-demo.gif", help="animation file (.gif, .mp4 or .png; default "
                                                              "posehmm-demo.gif)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
+    p.add_argument("--view", metavar="PAGE.html", default=None,
+                   help="also write an interactive viewer (posehmm view) of three HHMM samples beside a held-out "
+                        "clip; open it in any browser")
     add_quiet(p)
     add_force(p)
     p.set_defaults(func=run, x64=True)
@@ -27,6 +30,9 @@ def run(args) -> int:
         from ..viz.animate import FORMATS
 
         check_output("--out", args.out, suffixes=FORMATS, force=args.force)
+    if args.view is not None:
+        check_output("--view", args.view, suffixes=(".html", ".htm"), force=args.force,
+                     inputs=[] if args.no_animation else [args.out])
     import jax
     import numpy as np
 
@@ -59,4 +65,14 @@ def run(args) -> int:
         gen = [pipeline.inverse(np.asarray(x), skeleton=sk, source=f"HHMM sample {i}") for i, x in enumerate(samples.x)]
         out = animate_motions(gen, args.out, fps=pipeline.frame_rate, titles=[m.source for m in gen])
         print(f"animation of {len(gen)} sampled sequences: {out}")
+    if args.view is not None:
+        from ..viz.viewer import motion_panel, write_viewer
+
+        sk = train[0].skeleton
+        samples = hhmm.sample(jax.random.PRNGKey(args.seed + 1), 3, args.frames)
+        panels = [motion_panel(pipeline.inverse(np.asarray(x), skeleton=sk, source=f"sample {i + 1}"),
+                               f"HHMM-M sample {i + 1}") for i, x in enumerate(samples.x)]
+        panels.append(motion_panel(test[0], "held-out synthetic clip (subject 4)"))
+        page = write_viewer(panels, args.view, title="posehmm demo: HHMM-M samples and a held-out clip")
+        print(f"viewer of {len(panels) - 1} samples and a held-out clip: {page} (open it in a browser)")
     return 0

@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "posehmm.cli.sample",
     "posehmm.cli.data",
     "posehmm.cli.animate",
+    "posehmm.cli.view",
     "posehmm.cli.evaluate",
     "posehmm.cli.reproduce",
 ]
