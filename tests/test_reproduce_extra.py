@@ -75,3 +75,34 @@ def test_reproduce_puts_baseline_rows_in_every_table(data_root, tmp_path):
     assert line_same in md and line_cross in md
     rows = (tmp_path / "table1_subjects.csv").read_text().splitlines()
     assert rows[0].startswith("action,test windows,CRBM PCC / MSE") and len(rows) == 3
+
+
+def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path):
+    """Swept methods as curves with std error bars, other kinds at the table Q, baselines (no Q)
+    as a line with a band; .svg and .pdf are vector, .png raster."""
+    from posehmm.experiments.reproduce import _figure
+
+    def cell(m, s):
+        return (m, s)
+
+    sweep = {"hmm": {str(q): {"pcc": 0.5 + q / 100, "pcc_std": 0.02, "mse": 1.0 - q / 100, "mse_std": 0.01,
+                              "log_likelihood": -30.0 + q, "log_likelihood_std": 0.5, "num_seeds": 2}
+                     for q in (3, 5, 10)}}
+    table = {"hmm": {"pcc": cell(0.6, 0.02), "mse": cell(0.9, 0.01), "log_likelihood": cell(-20.0, 0.5)},
+             "hhmm-a": {"pcc": cell(0.65, 0.03), "mse": cell(0.8, 0.02), "log_likelihood": cell(-21.0, 0.4)},
+             "crbm": {"pcc": cell(0.4, 0.05), "mse": cell(1.2, 0.1)}}
+    act = {"sweep": sweep, "table": table}
+    _figure(tmp_path / "fig.svg", "walking", act, 10)
+    svg = (tmp_path / "fig.svg").read_text()
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    for text in ("HHMM-A (Q = 10)", "CRBM (no Q)", "HMM", "walking: reconstruction PCC"):
+        assert text in svg, text
+    _figure(tmp_path / "fig.pdf", "walking", act, 10)
+    assert (tmp_path / "fig.pdf").read_bytes()[:4] == b"%PDF"
+    _figure(tmp_path / "fig.png", "walking", act, 10)
+    assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
+    from posehmm.errors import InvalidValueError
+    from posehmm.experiments.reproduce import ReproduceConfig
+
+    with pytest.raises(InvalidValueError, match="figure_format"):
+        ReproduceConfig(figure_format="jpg").validate()

@@ -112,6 +112,7 @@ class ReproduceConfig:
     baseline_options: dict = field(default_factory=dict)
     num_generated: int = 100
     animate: bool = True
+    figure_format: str = "png"
 
     def validate(self) -> None:
         """Reject bad settings before any data is read or any model is fitted."""
@@ -144,6 +145,8 @@ class ReproduceConfig:
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
             raise InvalidValueError(f"window must be >= 7 frames (SSIM) and strides >= 1, got window={self.window}, "
                                     f"strides {self.train_stride}/{self.test_stride}")
+        if self.figure_format not in FIGURE_FORMATS:
+            raise InvalidValueError(f"figure_format must be one of {', '.join(FIGURE_FORMATS)}, got {self.figure_format!r}")
         if self.num_generated < 2:
             raise InvalidValueError(f"num_generated must be >= 2, got {self.num_generated}")
         for a in self.actions or ():
@@ -453,7 +456,8 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                         (f" LL/frame {run['likelihood']['per_frame_log_likelihood']:.2f}" if "likelihood" in run else "") +
                         f" ({fit_s:.1f} s)")
         _summarise(act, cfg)
-        _figure(out / f"fig1_{a}.png", a, act)
+        _figure(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
+        act["figure"] = f"fig1_{a}.{cfg.figure_format}"
         anim = act.pop("_animation", None)
         if anim is not None:
             try:
@@ -471,10 +475,11 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                 cross_set = set((subsets or {}).get("cross_subject", []))
                 order = sorted(range(len(test)), key=lambda i: i not in cross_set)[:4]   # cross-subject first
                 triplets = reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx)
-                plot_reconstruction(triplets, out / f"reconstruction_{a}.png", channel_names=pipeline.feature_names,
+                plot_reconstruction(triplets, out / f"reconstruction_{a}.{cfg.figure_format}",
+                                    channel_names=pipeline.feature_names,
                                     frame_rate=pipeline.frame_rate,
                                     titles=[("cross-subject " if i in cross_set else "") + f"window {i}" for i in order])
-                act["reconstruction_figure"] = f"reconstruction_{a}.png"
+                act["reconstruction_figure"] = f"reconstruction_{a}.{cfg.figure_format}"
                 if cfg.animate and skeleton is not None:
                     from ..viz.reconstruction import animate_reconstruction
 
@@ -524,37 +529,65 @@ def _summarise(act: dict, cfg: ReproduceConfig) -> None:
         curves = {}
         for q in sorted({r["states"] for r in runs}):
             rq = [r for r in runs if r["states"] == q]
-            curves[str(q)] = {"pcc": _mean_std([r["reconstruction"]["mean"]["pcc"] for r in rq])[0],
-                              "mse": _mean_std([r["reconstruction"]["mean"]["mse"] for r in rq])[0],
-                              "log_likelihood": _mean_std([r["likelihood"]["per_frame_log_likelihood"]
-                                                           for r in rq if "likelihood" in r])[0]}
+            pcc = _mean_std([r["reconstruction"]["mean"]["pcc"] for r in rq])
+            mse = _mean_std([r["reconstruction"]["mean"]["mse"] for r in rq])
+            ll = _mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in rq if "likelihood" in r])
+            curves[str(q)] = {"pcc": pcc[0], "mse": mse[0], "log_likelihood": ll[0], "pcc_std": pcc[1],
+                              "mse_std": mse[1], "log_likelihood_std": ll[1], "num_seeds": len(rq)}
         act["sweep"][method] = curves
 
 
-def _figure(path: Path, action: str, act: dict) -> None:
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
+def _figure(path: Path, action: str, act: dict, table_q: int) -> None:
+    """Fig. 1 for one action: PCC, MSE and per-frame log-likelihood against Q for the swept
+    methods (error bars: std over seeds where several ran), each other method at the table's Q
+    (a point with its error bar), and the baselines, which have no Q, as a line with a ± std band.
+    The format follows ``path``'s suffix (``.png``, ``.pdf`` or ``.svg``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for method, curve in act["sweep"].items():
+    keys = (("pcc", "reconstruction PCC"), ("mse", "reconstruction MSE (z-units)"),
+            ("log_likelihood", "test log-likelihood / frame"))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    baselines = set(baseline_kinds())
+    for k, method in enumerate(act["table"]):
+        lab, color = label(method), f"C{k % 10}"
+        curve = act["sweep"].get(method, {})
         qs = [int(q) for q in curve]
-        if len(qs) < 2:
-            continue
-        lab = label(method)
-        axes[0].plot(qs, [curve[q]["pcc"] for q in curve], marker="o", label=lab)
-        axes[1].plot(qs, [curve[q]["mse"] for q in curve], marker="o", label=lab)
-        axes[2].plot(qs, [curve[q]["log_likelihood"] for q in curve], marker="o", label=lab)
-    for ax, title in zip(axes, ("reconstruction PCC", "reconstruction MSE (z-units)", "test log-likelihood / frame")):
+        for ax, (key, _) in zip(axes, keys):
+            if len(qs) >= 2:
+                mean = [curve[q][key] for q in curve]
+                std = [curve[q].get(key + "_std", float("nan")) for q in curve]
+                if not all(np.isfinite(mean)):
+                    continue
+                ax.errorbar(qs, mean, yerr=np.nan_to_num(std), marker="o", capsize=3, color=color, label=lab)
+                continue
+            cell = act["table"][method].get(key)
+            if not cell or not np.isfinite(cell[0]):
+                continue
+            m, sd = cell[0], (cell[1] if np.isfinite(cell[1]) else 0.0)
+            if method in baselines:
+                ax.axhline(m, color=color, ls="--", lw=1.2, label=f"{lab} (no Q)")
+                if sd > 0:
+                    ax.axhspan(m - sd, m + sd, color=color, alpha=0.12, lw=0)
+            else:
+                ax.errorbar([table_q], [m], yerr=[sd], marker="s", ms=7, capsize=4, ls="none", color=color,
+                            label=f"{lab} (Q = {table_q})")
+    for ax, (_, title) in zip(axes, keys):
         ax.set_xlabel("number of hidden states Q")
-        ax.set_title(f"{action}: {title}")
+        ax.set_title(f"{action}: {title}", fontsize=11)
         ax.grid(alpha=0.3)
-    if axes[0].get_lines():
-        axes[0].legend()
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.1 if handles else 0, 1, 1))
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    fmt = path.suffix.lstrip(".").lower()
+    fig.savefig(buf, format=fmt, dpi=150)
     plt.close(fig)
     _atomic_write(path, buf.getvalue())
 

@@ -55,7 +55,7 @@ def motion_positions(motion, skeleton=None) -> tuple[np.ndarray, np.ndarray | No
 
 def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Sequence[str] | None = None,
                       max_frames: int | None = None, key_frames: int = 6, dpi: int = 72,
-                      panel_size: float = 3.2, azim: float | None = None, elev: float = 10.0,
+                      panel_size: float = 6.7, azim: float | None = None, elev: float = 10.0,
                       follow: bool = False, progress: bool = False, highlight=None) -> Path:
     """Animate one or more sequences of joint positions side by side.
 
@@ -76,6 +76,8 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         follow: keep the root horizontally centred (axes then fixed relative to the body)
             instead of fixed world axes.
         dpi: resolution, in dots per inch (20 to 1200).
+        panel_size: height of each panel in inches (the default, 6.7 in at 72 dpi, gives panels
+            482 pixels high); titles are wrapped to the panel's width.
         progress: a progress bar of the written frames on stderr.
         highlight: optional, per sequence, joint indices (or None) whose bones (the bone ending at
             the joint) are drawn in another colour, e.g. an imputed body part.
@@ -154,7 +156,11 @@ def animate_positions(positions, parents, out, *, fps: float = 30.0, titles: Seq
         ax.set_yticks([])
         ax.axhline(views[i][1], color="0.8", lw=1, zorder=0)  # ground line at the lowest point
         if title:
-            ax.set_title(title, fontsize=8)
+            import textwrap
+
+            width_pt = panel_size * aspect * 72.0
+            size = float(np.clip(panel_size * 1.7, 7, 12))
+            ax.set_title(textwrap.fill(title, max(12, int(width_pt / (0.6 * size)))), fontsize=size)
         bones = LineCollection([], colors="C0", linewidths=2)
         ax.add_collection(bones)
         (points,) = ax.plot([], [], "o", color="C3", ms=2.5)
