@@ -33,7 +33,6 @@ def test_standardise_batch_matches_the_model_transform(floor):
         ref = centre_on_observed(x[n, :t], None, floor)[0]
         np.testing.assert_allclose(out[n, :t], ref, rtol=1e-12, atol=1e-12)
         assert np.all(out[n, t:] == 0)
-    assert adv.standardise_batch(jnp.asarray(x), jnp.asarray(mask), False, 0.0) is not None
     np.testing.assert_array_equal(np.asarray(adv.standardise_batch(jnp.asarray(x), jnp.asarray(mask), False, 0.0)), x)
 
 
@@ -143,14 +142,23 @@ def test_epoch_diagnostics_at_the_start_and_against_numpy():
 
 @pytest.mark.slow
 def test_log_json_png_and_resume_keep_the_diagnostics(tmp_path):
+    """A resumed run takes its start (for the anchor and the shift diagnostics) from the checkpoint,
+    not from its arguments: resuming with no start at all equals the uninterrupted run bit for bit,
+    with every new option on."""
     from posehmm.viz.training import plot_adversarial_log
 
     truth, seqs = _data(3)
-    full, info_full = adv.fit_adversarial(seqs, truth, seed=2, epochs=3, **FAST)
-    adv.fit_adversarial(seqs, truth, seed=2, epochs=2, checkpoint_dir=tmp_path, **FAST)
-    _, info_res = adv.fit_adversarial(seqs, truth, seed=2, epochs=3, checkpoint_dir=tmp_path, resume=True, **FAST)
+    opts = dict(FAST, anchor=2.0, learn=["eta", "mu0", "s0"], compare="mean_path", smoothing=3, centre=True,
+                scale_floor=0.5)
+    full, info_full = adv.fit_adversarial(seqs, truth, seed=2, epochs=3, **opts)
+    adv.fit_adversarial(seqs, truth, seed=2, epochs=2, checkpoint_dir=tmp_path, **opts)
+    resumed, info_res = adv.fit_adversarial(seqs, None, num_states=2, seed=2, epochs=3, checkpoint_dir=tmp_path,
+                                            resume=True, **opts)
+    for a, b in zip(resumed, full):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert info_res.history() == info_full.history()
     np.testing.assert_array_equal(info_res.spectrum_generated, info_full.spectrum_generated)
+    np.testing.assert_array_equal(np.asarray(resumed.log_sigma), np.asarray(truth.log_sigma))   # frozen
     log = json.loads(json.dumps(info_full.log()))
     assert [h["epoch"] for h in log["history"]] == [1, 2, 3]
     assert set(adv.HISTORY_FIELDS) <= set(log["history"][0])
@@ -188,3 +196,14 @@ def test_cli_log_dir_and_transform(tmp_path, capsys):
     assert main(["fit", "demo", "--log-dir", str(tmp_path / "l2"), "--out", str(tmp_path / "c.npz")]) == 2
     assert "only for --method adversarial" in capsys.readouterr().err
     assert main(["fit", "demo", "--method", "adversarial", "--learn", "mu", "--out", str(tmp_path / "d.npz")]) == 2
+    capsys.readouterr()
+    # the log may not take the place of the checkpoint --resume needs
+    e = tmp_path / "e.npz"
+    assert main(["fit", "demo", "--method", "adversarial", "--out", str(e), "--log-dir", str(tmp_path / "e.npz.checkpoint"),
+                 "--quiet"]) == 2
+    assert "overlaps the checkpoint folder" in capsys.readouterr().err and not e.exists()
+    # the mean-path view through the command line
+    assert main(["fit", "demo", "--method", "adversarial", "--states", "3", "--epochs", "1", "--compare", "mean_path",
+                 "--smoothing", "3", "--log-dir", str(tmp_path / "mp"), "--out", str(e), "--quiet"]) == 0
+    config = json.loads((tmp_path / "mp" / "adversarial_log.json").read_text())["config"]
+    assert config["compare"] == "mean_path" and config["smoothing"] == 3 and load(e).kind == "hhmm-a"

@@ -292,7 +292,9 @@ def test_fit_is_deterministic_under_seed(name, train_data):
 
 
 def test_registry_and_common_interface():
-    assert METHODS == {"crbm": CRBM, "erd": ERD, "gpdm": GPDM}
+    from posehmm.baselines import TSBN
+
+    assert METHODS == {"crbm": CRBM, "erd": ERD, "gpdm": GPDM, "tsbn": TSBN}
     for cls in METHODS.values():
         model = cls(seed=0)
         for attr in ("fit", "reconstruct", "sample", "to_arrays", "from_arrays", "save", "load"):

@@ -237,6 +237,11 @@ def _train(kind, seqs):
     if kind == "erd":
         return ERD(num_hidden=8, num_layers=1, encoder_sizes=(8,), decoder_sizes=(8,), window=10, num_steps=4,
                    seed=0).fit(seqs, progress=False)
+    if kind == "tsbn":
+        from posehmm.baselines import TSBN
+
+        return TSBN(num_hidden=8, num_epochs=2, seed=0).fit(seqs, progress=False)
+    assert kind == "gpdm", kind
     return GPDM(num_iters=3, recon_iters=3, seed=0).fit(seqs, progress=False)
 
 
@@ -266,7 +271,7 @@ def kind_files(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm"])
+@pytest.mark.parametrize("kind", ["hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm", "tsbn"])
 def test_every_kind_in_every_command(kind, kind_files, tmp_path, capsys):
     files, amc, asf = kind_files
     model = files[kind]

@@ -40,12 +40,12 @@ def test_baseline_options_and_seeds_are_validated():
 
     with pytest.raises(InvalidValueError, match="unknown argument.*bogus"):
         ReproduceConfig(baseline_options={"erd": {"bogus": 1}}).validate()
-    with pytest.raises(InvalidValueError, match="unknown baseline 'tsbn'"):
-        ReproduceConfig(baseline_options={"tsbn": {}}).validate()
+    with pytest.raises(InvalidValueError, match="unknown baseline 'bogus'"):
+        ReproduceConfig(baseline_options={"bogus": {}}).validate()
     with pytest.raises(InvalidValueError, match="baseline_seeds"):
         ReproduceConfig(baseline_seeds=0).validate()
     ReproduceConfig(baseline_options={"erd": {"num_steps": 5}}).validate()
-    assert {"crbm", "erd", "gpdm"} <= set(ReproduceConfig().methods)
+    assert {"crbm", "erd", "gpdm", "tsbn"} <= set(ReproduceConfig().methods)
 
 
 @pytest.mark.slow
@@ -65,7 +65,7 @@ def test_reproduce_puts_baseline_rows_in_every_table(data_root, tmp_path):
     assert f"| running | {entry['pcc'][0]:.4f} |" in md and f"| running | {entry['mse'][0]:.4f} |" in md
     assert f"{entry['ssim_vs_generated'][0]:.4f}" in md
     assert "TSBN (paper)" in md and "0.6735" in md  # the paper's TSBN running PCC, a method we lack
-    assert "CRBM (paper)" in md and "0.8295" in md  # the paper's CRBM running SSIM
+    assert "CRBM (paper)" not in md and "[0.8295]" in md  # the paper's CRBM running SSIM beside ours
     # Table 1b splits the same windows into same- and cross-subject ones (09_07 is subject 9).
     n_cross = act["num_cross_subject"]
     assert 0 < n_cross < act["num_test"]
@@ -77,7 +77,7 @@ def test_reproduce_puts_baseline_rows_in_every_table(data_root, tmp_path):
     assert rows[0].startswith("action,test windows,CRBM PCC / MSE") and len(rows) == 3
 
 
-def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path):
+def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, monkeypatch):
     """Swept methods as curves with std error bars, other kinds at the table Q, baselines (no Q)
     as a line with a band; .svg and .pdf are vector, .png raster."""
     from posehmm.experiments.reproduce import _figure
@@ -92,11 +92,28 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path):
              "hhmm-a": {"pcc": cell(0.65, 0.03), "mse": cell(0.8, 0.02), "log_likelihood": cell(-21.0, 0.4)},
              "crbm": {"pcc": cell(0.4, 0.05), "mse": cell(1.2, 0.1)}}
     act = {"sweep": sweep, "table": table}
+    import matplotlib.axes
+
+    calls = []
+    original = matplotlib.axes.Axes.errorbar
+
+    def recording(self, x, y, yerr=None, **kw):
+        calls.append((kw.get("label"), list(np.atleast_1d(x)), list(np.atleast_1d(yerr))))
+        return original(self, x, y, yerr=yerr, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "errorbar", recording)
     _figure(tmp_path / "fig.svg", "walking", act, 10)
     svg = (tmp_path / "fig.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
-    for text in ("HHMM-A (Q = 10)", "CRBM (no Q)", "HMM", "walking: reconstruction PCC"):
+    for text in ("<!-- HHMM-A (Q = 10) -->", "<!-- CRBM (no Q) -->", "<!-- HMM -->", "walking: reconstruction PCC"):
         assert text in svg, text
+    # HMM: a curve over Q with its std as error bars in all three panels; HHMM-A: one point at Q = 10
+    assert [c for c in calls if c[0] == "HMM"] == [("HMM", [3, 5, 10], [0.02] * 3), ("HMM", [3, 5, 10], [0.01] * 3),
+                                                   ("HMM", [3, 5, 10], [0.5] * 3)]
+    assert [c for c in calls if c[0] == "HHMM-A (Q = 10)"] == [("HHMM-A (Q = 10)", [10], [0.03]),
+                                                               ("HHMM-A (Q = 10)", [10], [0.02]),
+                                                               ("HHMM-A (Q = 10)", [10], [0.4])]
+    assert not any(c[0].startswith("CRBM") for c in calls)          # a baseline is a line with a band
     _figure(tmp_path / "fig.pdf", "walking", act, 10)
     assert (tmp_path / "fig.pdf").read_bytes()[:4] == b"%PDF"
     _figure(tmp_path / "fig.png", "walking", act, 10)

@@ -99,6 +99,9 @@ def test_view_command_files_samples_reconstructions(tmp_path, capsys, data_root)
     assert main(["view", str(amc / "35_03.amc"), "--hide", "left_leg", "--out", str(tmp_path / "x.html")]) == 2
     assert "--hide needs exactly one model" in capsys.readouterr().err
     assert main(["view", str(amc / "35_03.amc"), "--out", str(amc / "35_03.amc")]) == 2
+    capsys.readouterr()
+    assert main(["view", str(page), "--out", str(page), "--force"]) == 2     # an input is never an output
+    assert "is one of the inputs" in capsys.readouterr().err and page.read_bytes() == before
 
 
 def _browser():
@@ -123,15 +126,18 @@ def test_page_renders_in_a_headless_browser(tmp_path):
     pos, parents = _walker(t=120)
     t = np.arange(120)
     pos[:, :, 0] += np.sin(t / 10)[:, None] * np.arange(4)[None]      # a moving chain
-    page = write_viewer([Panel("moving", pos, parents, 30.0,
+    occluded = np.repeat(pos[:1], 240, 0) + 1500.0        # at 60 fps, far from the origin, root hidden at times
+    occluded[5:15, 0] = np.nan
+    page = write_viewer([Panel("moving <!--<script> </script>", pos, parents, 30.0,
                                traces=[Trace("x", [("motion", pos[:, 3, 0], "#1f4e8c")])]),
-                         Panel("still", np.repeat(pos[:1], 120, 0), parents, 30.0)], tmp_path / "page.html")
+                         Panel("still, 60 fps", occluded, parents, 60.0)], tmp_path / "page.html")
     url = page.resolve().as_uri()
     dom = _run_browser(browser, ["--dump-dom", url + "#frame=5"])
     m = re.search(r'<div id="status" data-state="(\w+)"[^>]*>(.*?)</div>', dom.stdout, re.S)
     assert m, f"the page did not report its state; browser stderr: {dom.stderr[-500:]}"
     status = json.loads(m.group(2))
     assert m.group(1) == "ready" and status["errors"] == [] and status["frame"] == 5, status
+    assert "moving &lt;!--&lt;script&gt; &lt;/script&gt;" in dom.stdout       # the title shown as text
     shots = []
     for frame in (5, 60):
         out = tmp_path / f"frame{frame}.png"

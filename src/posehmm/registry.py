@@ -127,5 +127,7 @@ declare("crbm", "posehmm.baselines.crbm:CRBM", label="CRBM", uses_states=False,
         description="conditional RBM (Taylor, Hinton & Roweis 2006)")
 declare("erd", "posehmm.baselines.erd:ERD", label="ERD", uses_states=False,
         description="encoder-recurrent-decoder (Fragkiadaki et al. 2015)")
+declare("tsbn", "posehmm.baselines.tsbn:TSBN", label="TSBN", uses_states=False,
+        description="temporal sigmoid belief network (Gan et al. 2015)")
 declare("gpdm", "posehmm.baselines.gpdm:GPDM", label="GPDM", uses_states=False,
         description="Gaussian process dynamical model (Wang, Fleet & Hertzmann 2008)")

@@ -1,4 +1,4 @@
-"""The paper's comparison baselines (method.md §6): CRBM, ERD and GPDM.
+"""The paper's comparison baselines (method.md §6): CRBM, ERD, GPDM and TSBN.
 
 All three share the HHMM models' interface, so the experiment harness treats them alike::
 
@@ -9,9 +9,10 @@ All three share the HHMM models' interface, so the experiment harness treats the
 
 They implement :class:`posehmm.models.base.MotionModel` and are registered kinds of
 :mod:`posehmm.registry`. ``sample`` returns generated frames only (the CRBM's and ERD's seed windows, drawn from the
-training data under the sample seed, are not included). ``score`` raises: none of the three
-has a likelihood comparable with the HMMs' (the CRBM's partition function is intractable, the ERD
-is a deterministic regressor, the GPDM is fitted by MAP over latents).
+training data under the sample seed, are not included). ``score`` raises for three of them:
+none has a likelihood comparable with the HMMs' (the CRBM's partition function is intractable, the
+ERD is a deterministic regressor, the GPDM is fitted by MAP over latents). The TSBN's ``score`` is
+the importance-weighted lower bound on its log-likelihood (``TSBN.likelihood_is_bound``).
 
 Importing this package imports JAX (and equinox/optax for ERD); keep CLI imports lazy.
 """
@@ -22,10 +23,11 @@ from .common import Baseline, FitInfo
 from .crbm import CRBM
 from .erd import ERD
 from .gpdm import GPDM
+from .tsbn import TSBN
 
-__all__ = ["CRBM", "ERD", "GPDM", "METHODS", "Baseline", "FitInfo", "load"]
+__all__ = ["CRBM", "ERD", "GPDM", "TSBN", "METHODS", "Baseline", "FitInfo", "load"]
 
-METHODS: dict[str, type[Baseline]] = {"crbm": CRBM, "erd": ERD, "gpdm": GPDM}
+METHODS: dict[str, type[Baseline]] = {"crbm": CRBM, "erd": ERD, "gpdm": GPDM, "tsbn": TSBN}
 """The baseline kinds (also in :mod:`posehmm.registry`)."""
 
 

@@ -78,7 +78,8 @@ def register(sub) -> None:
                         "generated-sample statistics against the data, velocity spectra) and adversarial_log.png "
                         "(its curves); a new or empty folder, or --force")
     f.add_argument("--learning-rate", type=positive_float, default=None, metavar="LR",
-                   help="hhmm-a: both players' learning rate (default 0.05, method.md §3.2)")
+                   help="hhmm-a: learning rate of the generator and of the HMM-pair discriminator (default 0.05, "
+                        "method.md §3.2; the CNN discriminator has its own)")
     f.add_argument("--anchor", type=_non_negative_float, default=None, metavar="LAMBDA",
                    help="hhmm-a: weight of a quadratic pull of the hyperparameters towards the HHMM-M start "
                         "(default 0: none; docs/adversarial.md)")
@@ -92,7 +93,11 @@ def register(sub) -> None:
                    help="hhmm-a: what of a generated sequence the discriminator judges: its sampled frames "
                         "(default, method.md §3.2) or its noise-free state-mean path")
     f.add_argument("--states", type=int_at_least(2), default=10,
-                   help="number of hidden states Q, >= 2 (default 10; the baselines have their own sizes)")
+                   help="number of hidden states Q, >= 2 (default 10; hmm, hhmm-m, hhmm-a; the baselines have "
+                        "their own size: --size)")
+    f.add_argument("--size", type=int_at_least(1), default=None, metavar="N",
+                   help="baselines: hidden units of crbm (default 100), erd (128) and tsbn (100); latent "
+                        "dimensions of gpdm (3)")
     f.add_argument("--centre", action="store_true",
                    help="hmm, hhmm-m, hhmm-a: centre every sequence on its observed mean before fitting, scoring and "
                         "imputing (the mean is added back to imputations; samples stay in the centred coordinates): "
@@ -112,9 +117,20 @@ def register(sub) -> None:
     f.set_defaults(func=run_fit, x64=True)
 
 
+SIZE_OPTION = {"crbm": "num_hidden", "erd": "num_hidden", "tsbn": "num_hidden", "gpdm": "latent_dim"}
+"""The constructor argument ``--size`` sets, per baseline kind."""
+
+
 def _kind_options(args, kind: str, out: Path) -> dict:
-    """Constructor arguments of the kind beyond ``num_states`` and ``seed`` (only hhmm-a has any)."""
+    """Constructor arguments of the kind beyond ``num_states`` and ``seed`` (hhmm-a's flags, a baseline's size)."""
     from ..errors import InvalidValueError
+
+    if args.size is not None:
+        if kind not in SIZE_OPTION:
+            raise InvalidValueError(f"--size: only for the baselines {', '.join(SIZE_OPTION)}; {kind} uses --states")
+        size = {SIZE_OPTION[kind]: args.size}
+    else:
+        size = {}
 
     values = (args.discriminator, args.epochs, args.resume or None, args.log_dir, args.anchor, args.learn,
               args.smoothing, args.learning_rate, args.compare)
@@ -122,7 +138,7 @@ def _kind_options(args, kind: str, out: Path) -> dict:
     if kind != "hhmm-a":
         if given:
             raise InvalidValueError(f"{', '.join(given)}: only for --method adversarial (hhmm-a)")
-        return {}
+        return size
     options = {"discriminator": args.discriminator or "hmm", "epochs": 120 if args.epochs is None else args.epochs,
                "resume": args.resume, "checkpoint_dir": str(out.with_name(out.name + ".checkpoint"))}
     for name in ("anchor", "learn", "smoothing", "learning_rate", "compare"):
@@ -156,6 +172,11 @@ def run_fit(args) -> int:
     if args.log_dir is not None:
         log_dir = check_output("--log-dir", args.log_dir, suffixes=None, inputs=inputs + [out], force=args.force,
                                folder=True)
+        ckpt = Path(options["checkpoint_dir"]).resolve()
+        here = log_dir.resolve()
+        if here == ckpt or ckpt.is_relative_to(here) or here.is_relative_to(ckpt):
+            raise InvalidValueError(f"--log-dir {log_dir} overlaps the checkpoint folder {options['checkpoint_dir']} "
+                                    "that --resume needs; choose another folder")
     if args.scale_floor is not None and not args.centre:
         raise InvalidValueError("--scale-floor: only with --centre")
     if args.centre:
@@ -209,7 +230,9 @@ def run_fit(args) -> int:
     if log_dir is not None:
         _write_log(log_dir, details.log(), f"HHMM-A, Q={args.states}, seed {args.seed}")
         summary["log_dir"] = str(log_dir)
-    report(args.json, summary, f"fitted {model.kind} (Q={args.states}) on {len(seqs)} sequences / {total} frames, "
+    size = f"Q={args.states}" if registry.info(kind).uses_states else \
+        f"{SIZE_OPTION.get(kind, 'size')}={getattr(model, SIZE_OPTION.get(kind, ''), '?')}"
+    report(args.json, summary, f"fitted {model.kind} ({size}) on {len(seqs)} sequences / {total} frames, "
                                f"D={seqs[0].shape[1]}: {info['iterations']} iterations, objective "
                                f"{info['objective']:.6g}, {info['seconds']:.1f} s -> {out}")
     return 0

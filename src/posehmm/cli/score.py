@@ -53,6 +53,7 @@ def run_score(args) -> int:
     result = {"model": str(args.model), "kind": model.kind,
               "adapted": model.hierarchical and not args.no_adapt and not args.mc,
               "monte_carlo_samples": args.mc,
+              "lower_bound": bool(getattr(model, "likelihood_is_bound", False)),
               "per_frame_log_likelihood": score.per_frame_log_likelihood,
               "per_sequence": [{"source": src, "frames": int(t), "log_likelihood": float(ll),
                                 "per_frame_log_likelihood": float(pf)}
@@ -60,6 +61,6 @@ def run_score(args) -> int:
                                                          score.per_sequence)]}
     lines = [f"  {r['per_frame_log_likelihood']:12.6g}  {r['frames']:5d} frames  {r['source']}"
              for r in result["per_sequence"]]
-    report(args.json, result, f"per-frame log-likelihood {score.per_frame_log_likelihood:.6g} over {len(seqs)} "
-                              "sequences", lines)
+    what = "lower bound on the per-frame log-likelihood" if result["lower_bound"] else "per-frame log-likelihood"
+    report(args.json, result, f"{what} {score.per_frame_log_likelihood:.6g} over {len(seqs)} sequences", lines)
     return 0

@@ -84,7 +84,8 @@ def reconstruct_hidden(model, sequences: Sequence[np.ndarray], channel_idx: Sequ
 def evaluate_likelihood(model, sequences: Sequence[np.ndarray], *, emission_dim: int | None = None) -> dict:
     """Per-frame held-out log-likelihood: mean over sequences of :math:`\\log P(X_n)/T_n`.
 
-    Also reports the per-dimension normalisation :math:`\\log P(X_n)/(T_n D)`.
+    Also reports the per-dimension normalisation :math:`\\log P(X_n)/(T_n D)`, and
+    ``lower_bound``: True where the model's score is a lower bound on it (TSBN).
     """
     seqs = _check_sequences(sequences, emission_dim, "likelihood")
     score = model.score(seqs)
@@ -94,6 +95,7 @@ def evaluate_likelihood(model, sequences: Sequence[np.ndarray], *, emission_dim:
         "per_frame_log_likelihood": float(per_seq.mean()),
         "per_frame_log_likelihood_std": float(per_seq.std()),
         "per_frame_per_dim_log_likelihood": float(per_seq.mean() / d),
+        "lower_bound": bool(getattr(model, "likelihood_is_bound", False)),
         "per_sequence": [float(v) for v in per_seq],
         "num_sequences": len(seqs),
         "num_frames": [int(s.shape[0]) for s in seqs],

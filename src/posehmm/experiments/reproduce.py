@@ -101,7 +101,7 @@ class ReproduceConfig:
     states: tuple[int, ...] = (3, 5, 8, 10, 12, 15, 20)
     table_states: int = 10
     seeds: tuple[int, ...] = (0, 1, 2)
-    methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm")
+    methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm", "tsbn")
     sweep_methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a")
     actions: tuple[str, ...] | None = None
     window: int = 60
@@ -219,7 +219,7 @@ def load_action(split: Split, root: Path, window: int, train_stride: int, test_s
 
 
 # Baselines trained in float32 (neural networks, CD learning); GPDM's GP algebra stays float64.
-_FLOAT32_BASELINES = ("crbm", "erd")
+_FLOAT32_BASELINES = ("crbm", "erd", "tsbn")
 
 
 def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
@@ -310,19 +310,28 @@ def _paper_cell(metric: str, action: str, method: str) -> str:
 
 
 def build_tables(results: dict) -> dict[str, list[list[str]]]:
-    """Tables 1 (PCC, MSE), 1b (same- vs cross-subject) and 3 (SSIM) as rows of strings: ours
-    beside every number the paper reports for that metric."""
+    """Tables 1 (PCC, MSE), 1b (same- vs cross-subject) and 3 (SSIM) as rows of strings: ours as
+    mean ± std over seeds with the paper's number in brackets, then the paper's numbers for the
+    methods that did not run."""
     tables: dict[str, list[list[str]]] = {}
     actions = list(results["actions"])
     methods = list(results["config"]["methods"])
+
+    def ours(metric, a, m, key):
+        res = results["actions"][a]["table"]
+        if m not in res:
+            return "–"
+        cell = _fmt(*res[m][key])
+        p = PAPER[metric].get(a, {}).get(m)
+        return cell if p is None else f"{cell} [{p:.4f}]"
+
     for metric in ("pcc", "mse"):
-        paper = _paper_methods(metric, actions)
-        head = ["action"] + [f"{label(m)} (ours)" for m in methods] + \
+        paper = [m for m in _paper_methods(metric, actions) if m not in methods]
+        head = ["action"] + [f"{label(m)} (ours [paper])" for m in methods] + \
                [f"{label(m)} (paper)" for m in paper]
         rows = [head]
         for a in actions:
-            res = results["actions"][a]["table"]
-            row = [a] + [_fmt(*res[m][metric]) if m in res else "–" for m in methods]
+            row = [a] + [ours(metric, a, m, metric) for m in methods]
             rows.append(row + [_paper_cell(metric, a, m) for m in paper])
         tables[f"table1_{metric}"] = rows
     head = ["action", "test windows"] + [f"{label(m)} PCC / MSE" for m in methods]
@@ -340,13 +349,12 @@ def build_tables(results: dict) -> dict[str, list[list[str]]]:
             rows.append(row)
     if len(rows) > 1:
         tables["table1_subjects"] = rows
-    paper = _paper_methods("ssim", actions)
-    head = ["action"] + [f"{label(m)} (ours)" for m in methods] + ["Training (ours)"] + \
+    paper = [m for m in _paper_methods("ssim", actions) if m not in methods]
+    head = ["action"] + [f"{label(m)} (ours [paper])" for m in methods] + ["Training (ours)"] + \
            [f"{label(m)} (paper)" for m in paper if m != "training"] + ["Training (paper)"]
     rows = [head]
     for a in actions:
-        res = results["actions"][a]["table"]
-        row = [a] + [(_fmt(*res[m]["ssim_vs_generated"]) if m in res else "–") for m in methods]
+        row = [a] + [ours("ssim", a, m, "ssim_vs_generated") for m in methods]
         row.append(_fmt(results["actions"][a]["ssim_training"]))
         row += [_paper_cell("ssim", a, m) for m in paper if m != "training"]
         row.append(_paper_cell("ssim", a, "training"))
@@ -599,13 +607,25 @@ def _animate(path: Path, pipeline, sequences, skeleton, titles: list[str]) -> No
     animate_motions(motions, path, titles=titles)
 
 
+def _mhad_note(root: Path) -> str:
+    """Why Tables 2 and 4 are empty: what the data directory holds of Berkeley MHAD."""
+    folder = root / "berkeley_mhad"
+    files = sorted(p.name for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
+    have = f"`{folder}` holds {len(files)} file(s)" + (f" ({', '.join(files[:4])})" if files else "")
+    return (f"{have}. The paper's MHAD experiments train and test on jumping in place, jumping jacks and boxing "
+            "from several subjects; the data directory has at most one recording of one subject and none of the "
+            "other two actions, so there is no train/test split to run. The MHAD readers (optical-mocap text and "
+            "BVH) stay tested, the BVH one on the real CMU file `cmu_mocap/bvh/16_15.bvh`.")
+
+
 def _write_outputs(out: Path, results: dict) -> None:
     md = ["# posehmm reproduce", "",
           f"Data: `{results['data_dir']}`; {results['seconds']:.0f} s; configuration in `results.json`.",
           "Ours: mean ± std over seeds at Q = " + str(results["config"]["table_states"]) +
           " (the baselines CRBM, ERD and GPDM have no Q; they run the first " + str(results["config"]["baseline_seeds"]) +
           " seed(s)); PCC/MSE averaged over the left-leg and right-arm conditions (first half of each test window hidden).",
-          "TSBN is not implemented: its columns are the paper's only.",
+          "Cells: ours, mean ± std over seeds, with the paper's number in [brackets]; methods that did not run "
+          "have the paper's column only.",
           "SSIM: average largest SSIM against the other generated sequences (lower = more diverse).", ""]
     titles = {"table1_pcc": "Table 1: reconstruction PCC (CMU, higher is better)",
               "table1_mse": "Table 1: reconstruction MSE (CMU, z-units, lower is better)",
@@ -618,6 +638,7 @@ def _write_outputs(out: Path, results: dict) -> None:
         _atomic_write(out / f"{key}.csv", buf.getvalue().encode())
     if results["skipped"]:
         md += ["## Skipped actions", ""] + [f"- {k}: {v}" for k, v in results["skipped"].items()] + [""]
+    md += ["## Tables 2 and 4 (Berkeley MHAD): no data", "", _mhad_note(Path(results["data_dir"])), ""]
     md += ["The data used in this project was obtained from mocap.cs.cmu.edu. The database was created with "
            "funding from NSF EIA-0196217.", ""]
     _atomic_write(out / "tables.md", "\n".join(md).encode())

@@ -170,6 +170,11 @@ class AdversarialConfig:
     anchor: float = 0.0
     compare: str = "frames"
 
+    def __post_init__(self):
+        # a static argument of the jitted step: it must hash, so lists (from JSON, configs) become tuples
+        if not isinstance(self.learn, tuple):
+            object.__setattr__(self, "learn", tuple([self.learn] if isinstance(self.learn, str) else self.learn))
+
     def validate(self) -> None:
         """Raise :class:`~posehmm.errors.InvalidValueError` naming the first bad field."""
         choices = {"discriminator": DISCRIMINATORS, "estimator": ESTIMATORS,
@@ -297,7 +302,8 @@ DIAGNOSTIC_FIELDS = ("g_grad_norm", "d_grad_norm", "shift_prior_means", "shift_p
                      "sample_mean_error", "sample_log_var_ratio", "sample_velocity_log_ratio",
                      "velocity_spectrum_distance")
 """Per-epoch diagnostics beyond the losses (:func:`epoch_diagnostics`; the two gradient norms are
-the epoch's mean over minibatches of the raw, unclipped gradient's global norm)."""
+the epoch's mean over minibatches of the gradient's global norm before clipping, the generator's
+after the ``anchor`` pull and with the parameters ``learn`` leaves out at zero)."""
 HISTORY_FIELDS = LOSS_FIELDS + DIAGNOSTIC_FIELDS
 
 
@@ -634,7 +640,8 @@ _train_step = jax.jit(_step, static_argnames=("cfg", "steps_per_epoch"))
 def velocity_log_spectrum(x, mask):
     """``(F,)`` mean over sequences and channels of the log power spectrum of the velocities
     :math:`x_{t+1} - x_t` of a padded batch ``x (N, T, D)``, ``mask (N, T)`` (invalid frames and
-    their differences are zero, so sequences shorter than ``T`` are zero-padded), ``F = T // 2``."""
+    their differences are zero, so sequences shorter than ``T`` are zero-padded),
+    ``F = (T - 1) // 2 + 1`` (the real FFT of ``T - 1`` velocities)."""
     m = mask[:, 1:] & mask[:, :-1]
     v = jnp.where(m[..., None], x[:, 1:] - x[:, :-1], 0.0)
     count = jnp.maximum(jnp.sum(m, axis=1), 1).astype(x.dtype)
@@ -657,8 +664,9 @@ def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real,
                       centre: bool = False, scale_floor: float = 0.0) -> tuple[dict, jax.Array]:
     """How far the generator has moved and how its samples compare with the real data.
 
-    Draws one generated sequence per real one (same lengths; the per-sequence transform applied
-    as the discriminator sees it) and returns ``(stats, spectrum)``:
+    Draws one generated sequence per real one (same lengths, sampled frames, with the per-sequence
+    transform applied but not the discriminator's ``smoothing`` or ``mean_path`` view: these
+    describe the generator's output) and returns ``(stats, spectrum)``:
 
     * ``shift_prior_means``: RMS of :math:`(\\mu_0 - \\mu_0^{start}) / s_0^{start}`;
     * ``shift_prior_log_scale``, ``shift_log_concentration``, ``shift_log_sigma``: RMS change of
@@ -666,7 +674,8 @@ def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real,
       variation between :math:`\\pi` and its start;
     * ``prior_scale_mean``, ``sigma_mean``: mean :math:`s_0` and :math:`\\sigma` (is the prior
       tight enough to matter against the emission noise?);
-    * ``sample_mean_error``: RMS over channels of the pooled mean difference, in real standard deviations;
+    * ``sample_mean_error``: RMS over channels of the pooled mean difference, in real standard
+      deviations (0 by construction under ``centre``, which removes every sequence's mean);
     * ``sample_log_var_ratio``: RMS over channels of :math:`\\log(\\mathrm{var}_G/\\mathrm{var}_{data})`;
     * ``sample_velocity_log_ratio``: mean over channels of :math:`\\log(E|\\Delta x_G|^2/E|\\Delta x_{data}|^2)`
       (positive: generated motion is rougher than real motion);
@@ -834,6 +843,10 @@ def _load_checkpoint(path: Path, template: AdvState, meta: dict) -> tuple[AdvSta
     try:
         history = {k: list(files[f"history_{k}"]) for k in (*HISTORY_FIELDS, "spectrum_generated")}
         start = GeneratorParams(*(jnp.asarray(files[f"start_{k}"]) for k in GeneratorParams._fields))
+        for k, ref in zip(GeneratorParams._fields, template.generator):
+            a = getattr(start, k)
+            if a.shape != np.shape(ref) or a.dtype != np.asarray(ref).dtype:
+                raise ModelFileError(f"{path}: checkpoint array start_{k} has the wrong shape or dtype")
     except KeyError as exc:
         raise ModelFileError(f"{path}: checkpoint lacks {exc.args[0]}") from None
     return jax.tree_util.tree_unflatten(treedef, restored), history, int(saved["epoch"]), start

@@ -492,6 +492,8 @@ class AdversarialHHMM(HHMM):
 
         adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs", "centre", "scale_floor"}
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
+        AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1),
+                          **self.adversarial_options).validate()        # bad options fail now, not after HHMM-M
         super().__init__(num_states, dtype=dtype, **config)
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "

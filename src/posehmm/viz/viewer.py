@@ -165,7 +165,7 @@ def viewer_html(panels: Sequence[Panel], *, title: str = "posehmm viewer", max_f
                "acknowledgement": acknowledgement or "", "view_width": int(view_size[0]),
                "view_height": int(view_size[1]), "trace_height": int(trace_height)}
     text = json.dumps(payload, separators=(",", ":"), allow_nan=False)
-    text = text.replace("</", "<\\/")              # nothing in the data can close the script element
+    text = text.replace("<", "\\u003c")            # nothing in the data can open or close a script element
     template = resources.files("posehmm.viz").joinpath(TEMPLATE).read_text(encoding="utf-8")
     safe_title = title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     return template.replace("__POSEHMM_TITLE__", safe_title).replace("__POSEHMM_DATA__", text)
