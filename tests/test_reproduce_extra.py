@@ -90,7 +90,8 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, mon
                      for q in (3, 5, 10)}}
     table = {"hmm": {"pcc": cell(0.6, 0.02), "mse": cell(0.9, 0.01), "log_likelihood": cell(-20.0, 0.5)},
              "hhmm-a": {"pcc": cell(0.65, 0.03), "mse": cell(0.8, 0.02), "log_likelihood": cell(-21.0, 0.4)},
-             "crbm": {"pcc": cell(0.4, 0.05), "mse": cell(1.2, 0.1)}}
+             "crbm": {"pcc": cell(0.4, 0.05), "mse": cell(1.2, 0.1)},
+             "tsbn": {"pcc": cell(0.7, 0.01), "mse": cell(0.5, 0.02), "log_likelihood": cell(-25.0, 1.0)}}
     act = {"sweep": sweep, "table": table}
     import matplotlib.axes
 
@@ -105,7 +106,8 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, mon
     _figure(tmp_path / "fig.svg", "walking", act, 10)
     svg = (tmp_path / "fig.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
-    for text in ("<!-- HHMM-A (Q = 10) -->", "<!-- CRBM (no Q) -->", "<!-- HMM -->", "walking: reconstruction PCC"):
+    for text in ("<!-- HHMM-A (Q = 10) -->", "<!-- CRBM (no Q) -->", "<!-- HMM -->", "walking: reconstruction PCC",
+                 "<!-- TSBN (no Q, lower bound) -->"):
         assert text in svg, text
     # HMM: a curve over Q with its std as error bars in all three panels; HHMM-A: one point at Q = 10
     assert [c for c in calls if c[0] == "HMM"] == [("HMM", [3, 5, 10], [0.02] * 3), ("HMM", [3, 5, 10], [0.01] * 3),

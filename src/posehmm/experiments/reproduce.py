@@ -579,7 +579,8 @@ def _figure(path: Path, action: str, act: dict, table_q: int) -> None:
                 continue
             m, sd = cell[0], (cell[1] if np.isfinite(cell[1]) else 0.0)
             if method in baselines:
-                ax.axhline(m, color=color, ls="--", lw=1.2, label=f"{lab} (no Q)")
+                bound = key == "log_likelihood" and getattr(registry.model_class(method), "likelihood_is_bound", False)
+                ax.axhline(m, color=color, ls="--", lw=1.2, label=f"{lab} (no Q{', lower bound' if bound else ''})")
                 if sd > 0:
                     ax.axhspan(m - sd, m + sd, color=color, alpha=0.12, lw=0)
             else:
@@ -589,6 +590,9 @@ def _figure(path: Path, action: str, act: dict, table_q: int) -> None:
         ax.set_xlabel("number of hidden states Q")
         ax.set_title(f"{action}: {title}", fontsize=11)
         ax.grid(alpha=0.3)
+    bounds = [(h, lab) for h, lab in zip(*axes[2].get_legend_handles_labels()) if "lower bound" in lab]
+    if bounds:                                      # a bound is not a likelihood: say so where it is drawn
+        axes[2].legend(*zip(*bounds), fontsize=8, loc="best")
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=9, frameon=False)
