@@ -207,3 +207,9 @@ def test_cli_log_dir_and_transform(tmp_path, capsys):
                  "--smoothing", "3", "--log-dir", str(tmp_path / "mp"), "--out", str(e), "--quiet"]) == 0
     config = json.loads((tmp_path / "mp" / "adversarial_log.json").read_text())["config"]
     assert config["compare"] == "mean_path" and config["smoothing"] == 3 and load(e).kind == "hhmm-a"
+
+
+def test_cli_names_the_learnable_parameters_the_learner_has():
+    from posehmm.cli.fit import LEARNABLE
+
+    assert LEARNABLE == adv.LEARNABLE

@@ -57,6 +57,16 @@ def positive_float(text: str) -> float:
     return _number(float, text, lambda v: 0 < v < float("inf"), "> 0")
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number ``>= 0``."""
+    return _number(float, text, lambda v: 0 <= v < float("inf"), "a finite number >= 0")
+
+
+def odd_int(text: str) -> int:
+    """argparse type: an odd int ``>= 1``."""
+    return _number(int, text, lambda v: v >= 1 and v % 2 == 1, "an odd integer >= 1")
+
+
 def add_json(parser, what: str = "the result") -> None:
     """``--json [OUT]``: bare or ``-`` prints JSON on stdout, a ``.json`` path writes a file."""
     parser.add_argument("--json", nargs="?", const="-", default=None, metavar="OUT",

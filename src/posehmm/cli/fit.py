@@ -14,7 +14,7 @@ from pathlib import Path
 from .. import registry
 from ._common import DEMO, load_motions, report
 from ._options import (POLICY, add_force, add_json, add_quiet, check_json_output, check_output, int_at_least,
-                       positive_float)
+                       non_negative_float, odd_int, positive_float)
 
 ADVERSARIAL_FLAGS = ("--discriminator", "--epochs", "--resume", "--log-dir", "--anchor", "--learn", "--smoothing",
                      "--learning-rate", "--compare")
@@ -29,31 +29,6 @@ def _learn_list(text: str) -> tuple[str, ...]:
     if bad or not names:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(LEARNABLE)}, got {text!r}")
     return names
-
-
-def _non_negative_float(text: str) -> float:
-    import argparse
-    import math
-
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return v
-
-
-def _odd_int(text: str) -> int:
-    import argparse
-
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an odd integer >= 1, got {text!r}") from None
-    if v < 1 or v % 2 == 0:
-        raise argparse.ArgumentTypeError(f"must be an odd integer >= 1, got {v}")
-    return v
 
 
 def register(sub) -> None:
@@ -80,13 +55,13 @@ def register(sub) -> None:
     f.add_argument("--learning-rate", type=positive_float, default=None, metavar="LR",
                    help="hhmm-a: learning rate of the generator and of the HMM-pair discriminator (default 0.05, "
                         "method.md §3.2; the CNN discriminator has its own)")
-    f.add_argument("--anchor", type=_non_negative_float, default=None, metavar="LAMBDA",
+    f.add_argument("--anchor", type=non_negative_float, default=None, metavar="LAMBDA",
                    help="hhmm-a: weight of a quadratic pull of the hyperparameters towards the HHMM-M start "
                         "(default 0: none; docs/adversarial.md)")
     f.add_argument("--learn", type=_learn_list, default=None, metavar="LIST",
                    help=f"hhmm-a: the parameters the adversarial phase moves, comma-separated from "
                         f"{','.join(LEARNABLE)} (default all)")
-    f.add_argument("--smoothing", type=_odd_int, default=None, metavar="K",
+    f.add_argument("--smoothing", type=odd_int, default=None, metavar="K",
                    help="hhmm-a: the discriminator sees real and generated sequences through a K-frame moving "
                         "average (odd; default 1 = as they are)")
     f.add_argument("--compare", choices=("frames", "mean_path"), default=None,
