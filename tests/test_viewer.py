@@ -149,3 +149,17 @@ def test_page_renders_in_a_headless_browser(tmp_path):
     assert shots[0].shape == shots[1].shape
     changed = np.mean(np.any(np.abs(shots[0] - shots[1]) > 0.05, axis=-1))
     assert changed > 0.001, f"frames 5 and 60 look the same ({changed:.5f} of the pixels differ)"
+
+
+@pytest.mark.slow
+def test_demo_writes_a_viewer_of_its_samples(tmp_path, capsys):
+    from posehmm.cli.main import main
+
+    page = tmp_path / "demo.html"
+    assert main(["demo", "--no-animation", "--view", str(page), "--quiet"]) == 0
+    data = _payload(page.read_text())
+    assert [p["title"] for p in data["panels"]] == ["HHMM-M sample 1", "HHMM-M sample 2", "HHMM-M sample 3",
+                                                    "held-out synthetic clip (subject 4)"]
+    assert data["panels"][0]["fps"] == 30.0 and data["panels"][3]["fps"] == 120.0 and data["fps"] == 120.0
+    assert main(["demo", "--no-animation", "--open"]) == 2
+    assert "--open: only with --view" in capsys.readouterr().err

@@ -20,12 +20,17 @@ def register(sub) -> None:
     p.add_argument("--view", metavar="PAGE.html", default=None,
                    help="also write an interactive viewer (posehmm view) of three HHMM samples beside a held-out "
                         "clip; open it in any browser")
+    p.add_argument("--open", action="store_true", help="with --view: open the viewer in the default web browser")
     add_quiet(p)
     add_force(p)
     p.set_defaults(func=run, x64=True)
 
 
 def run(args) -> int:
+    if args.open and args.view is None:
+        from ..errors import InvalidValueError
+
+        raise InvalidValueError("--open: only with --view PAGE.html")
     if not args.no_animation:
         from ..viz.animate import FORMATS
 
@@ -75,4 +80,8 @@ def run(args) -> int:
         panels.append(motion_panel(test[0], "held-out synthetic clip (subject 4)"))
         page = write_viewer(panels, args.view, title="posehmm demo: HHMM-M samples and a held-out clip")
         print(f"viewer of {len(panels) - 1} samples and a held-out clip: {page} (open it in a browser)")
+        if args.open:
+            import webbrowser
+
+            webbrowser.open(page.resolve().as_uri())
     return 0
