@@ -115,8 +115,8 @@ def run(args) -> int:
                     channels=channels))
         stages.step("write")
         title = args.title or "posehmm: " + ", ".join(Path(f).name for f in args.inputs)
-        cmu = any("cmu" in str(f).lower() or Path(f).suffix.lower() in (".amc", ".asf") for f in args.inputs) \
-            or bool(models)
+        trained_on = [str(f) for _, model, _ in loaded for f in ((model.data_info or {}).get("files") or [])]
+        cmu = any("cmu" in f.lower() or Path(f).suffix.lower() in (".amc", ".asf") for f in [*files, *trained_on])
         write_viewer(panels, out, title=title, max_frames=args.max_frames,
                      acknowledgement=CMU_ACKNOWLEDGEMENT if cmu else None)
     print(f"wrote {out} ({len(panels)} panel{'s' * (len(panels) != 1)}, {out.stat().st_size / 1e6:.1f} MB)")
