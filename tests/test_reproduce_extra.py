@@ -125,3 +125,22 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, mon
 
     with pytest.raises(InvalidValueError, match="figure_format"):
         ReproduceConfig(figure_format="jpg").validate()
+
+
+@pytest.mark.slow
+def test_jobs_run_actions_in_parallel_with_the_same_numbers(data_root, tmp_path):
+    from dataclasses import replace
+
+    from posehmm.experiments.protocol import json_safe
+    from posehmm.experiments.reproduce import ReproduceConfig, reproduce
+
+    cfg = ReproduceConfig(states=(3,), table_states=3, seeds=(0,), methods=("hmm",), sweep_methods=("hmm",),
+                          actions=("running", "boxing"), num_generated=4, animate=False)
+    one = reproduce(data_root, tmp_path / "one", cfg, log=lambda s: None)
+    two = reproduce(data_root, tmp_path / "two", replace(cfg, jobs=2), log=lambda s: None)
+    assert one["tables"] == two["tables"]
+    for a in ("running", "boxing"):                    # every number equal (NaN as None), timings aside
+        r1 = [json_safe({k: v for k, v in r.items() if k != "fit_seconds"}) for r in one["actions"][a]["runs"]]
+        r2 = [json_safe({k: v for k, v in r.items() if k != "fit_seconds"}) for r in two["actions"][a]["runs"]]
+        assert r1 == r2
+        assert (tmp_path / "two" / f"fig1_{a}.png").is_file()

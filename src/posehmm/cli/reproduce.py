@@ -30,6 +30,8 @@ def register(sub) -> None:
     rp.add_argument("--baseline-option", action="append", default=[], metavar="METHOD.NAME=VALUE",
                     help="constructor argument of a baseline, e.g. erd.num_steps=500 (repeatable)")
     rp.add_argument("--no-animation", action="store_true", help="skip the GIFs of generated motion")
+    rp.add_argument("--jobs", type=int_at_least(1), default=1, metavar="N",
+                    help="run up to N actions at once in worker processes (default 1; the numbers do not depend on it)")
     rp.add_argument("--figure-format", choices=("png", "pdf", "svg"), default="png",
                     help="format of Fig. 1 and the reconstruction figures: png (raster, default) or pdf/svg (vector)")
     add_force(rp)
@@ -88,6 +90,8 @@ def run_reproduce(args) -> int:
         changes["animate"] = False
     if args.figure_format != "png":
         changes["figure_format"] = args.figure_format
+    if args.jobs != 1:
+        changes["jobs"] = args.jobs
     if args.baseline_seeds is not None:
         changes["baseline_seeds"] = args.baseline_seeds
     if args.baseline_option:

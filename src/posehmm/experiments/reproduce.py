@@ -113,6 +113,8 @@ class ReproduceConfig:
     num_generated: int = 100
     animate: bool = True
     figure_format: str = "png"
+    jobs: int = 1
+    """Actions run in parallel worker processes (the numbers do not depend on it)."""
 
     def validate(self) -> None:
         """Reject bad settings before any data is read or any model is fitted."""
@@ -145,6 +147,8 @@ class ReproduceConfig:
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
             raise InvalidValueError(f"window must be >= 7 frames (SSIM) and strides >= 1, got window={self.window}, "
                                     f"strides {self.train_stride}/{self.test_stride}")
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise InvalidValueError(f"jobs must be an int >= 1, got {self.jobs!r}")
         if self.figure_format not in FIGURE_FORMATS:
             raise InvalidValueError(f"figure_format must be one of {', '.join(FIGURE_FORMATS)}, got {self.figure_format!r}")
         if self.num_generated < 2:
@@ -378,6 +382,119 @@ def _atomic_write(path: Path, data: bytes) -> None:
 # ------------------------------------------------------------------------------------------- driver
 
 
+def _worker_init() -> None:
+    """A ``reproduce --jobs`` worker: float64, as in the parent."""
+    from ..runtime import enable_x64
+
+    enable_x64()
+
+
+def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> tuple[str, dict | None, str | None]:
+    """One action of :func:`reproduce`: ``(action, results or None, reason it was skipped or None)``.
+    Writes the action's figures and animations into ``out``."""
+    if log is None:                               # in a worker process: progress lines to stderr
+        import sys
+
+        def log(s):
+            print(s, file=sys.stderr, flush=True)
+    table_q = cfg.table_states
+    split = SPLITS[a]
+    try:
+        pipeline, train, test, cross, skeleton, reference = load_action(split, root, cfg.window, cfg.train_stride, cfg.test_stride)
+    except Exception as exc:  # noqa: BLE001 - an absent action is reported, not fatal
+        from ..errors import PosehmmError
+
+        if not isinstance(exc, PosehmmError):
+            raise
+        reason = str(exc).splitlines()[0]
+        log(f"[{a}] skipped: {reason}")
+        return a, None, reason
+    groups = pipeline.channel_groups()
+    same = [i for i in range(len(test)) if i not in set(cross)]
+    subsets = {"cross_subject": cross, "same_subject": same} if cross else None
+    log(f"[{a}] {len(train)} training windows, {len(test)} test windows ({len(cross)} cross-subject), "
+        f"D={pipeline.feature_dim}")
+    act = {"num_train": len(train), "num_test": len(test), "num_cross_subject": len(cross),
+           "feature_dim": pipeline.feature_dim, "runs": [], "sweep": {}, "table": {}}
+    from ..metrics.synthesis import ssim_training
+
+    act["ssim_training"] = float(ssim_training(reference))
+    q_values = sorted(set(cfg.states) | {table_q})
+    animated = next((m for m in ("hhmm-a", "hhmm-m", "hmm") if m in cfg.methods), cfg.methods[-1])
+    for method in cfg.methods:
+        is_baseline = method in baseline_kinds()
+        qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
+        table_seeds = cfg.seeds[:cfg.baseline_seeds] if is_baseline else cfg.seeds
+        for q in qs:
+            # The sweep runs the first seed; the table's Q runs every seed (baselines, which have
+            # no Q, run the first baseline_seeds seeds).
+            for seed in (table_seeds if q == table_q else cfg.seeds[:1]):
+                t0 = time.perf_counter()
+                init = None
+                if method == "hhmm-a":
+                    prev = [r for r in act["runs"] if r["method"] == "hhmm-m" and r["states"] == q and r["seed"] == seed]
+                    init = prev[0].get("_model") if prev else None
+                model = fit_method(method, q, train, seed, adversarial_epochs=cfg.adversarial_epochs,
+                                   init_model=init, baseline_options=cfg.baseline_options.get(method))
+                fit_s = time.perf_counter() - t0
+                rec = _strip(_recon(model, test, groups, subsets))
+                subs = rec.pop("subsets", {})
+                run = {"method": method, "states": q, "seed": seed, "fit_seconds": fit_s,
+                       "reconstruction": rec}
+                for name, r in subs.items():
+                    run[f"reconstruction_{name}"] = r
+                if model.has_likelihood:
+                    run["likelihood"] = {k: v for k, v in evaluate_likelihood(model, test).items()
+                                         if k != "per_sequence"}
+                if q == table_q:
+                    syn, gen = evaluate_synthesis(model, cfg.num_generated, cfg.window, reference, seed=seed)
+                    run["synthesis"] = syn
+                    if cfg.animate and seed == cfg.seeds[0] and method == animated:
+                        act["_animation"] = (method, gen[:3])
+                if method == "hhmm-m":
+                    run["_model"] = model
+                act["runs"].append(run)
+                log(f"[{a}] {method:7s} Q={q:2d} seed={seed}: PCC {rec['mean']['pcc']:.4f} "
+                    f"MSE {rec['mean']['mse']:.4f}" +
+                    (f" LL/frame {run['likelihood']['per_frame_log_likelihood']:.2f}" if "likelihood" in run else "") +
+                    f" ({fit_s:.1f} s)")
+    _summarise(act, cfg)
+    _figure(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
+    act["figure"] = f"fig1_{a}.{cfg.figure_format}"
+    anim = act.pop("_animation", None)
+    if anim is not None:
+        try:
+            _animate(out / f"generated_{a}.gif", pipeline, anim[1], skeleton,
+                     [f"{a}: {label(anim[0])} sample {i + 1}" for i in range(len(anim[1]))])
+            act["animation"] = f"generated_{a}.gif"
+        except Exception as exc:  # noqa: BLE001 - an animation failure must not lose the numbers
+            act["animation_error"] = f"{type(exc).__name__}: {exc}"
+    best = [r for r in act["runs"] if r.get("_model") is not None and r["states"] == table_q]
+    if best and groups.get("left_leg"):
+        try:
+            from ..viz.reconstruction import plot_reconstruction
+
+            idx = groups["left_leg"]
+            cross_set = set((subsets or {}).get("cross_subject", []))
+            order = sorted(range(len(test)), key=lambda i: i not in cross_set)[:4]   # cross-subject first
+            triplets = reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx)
+            plot_reconstruction(triplets, out / f"reconstruction_{a}.{cfg.figure_format}",
+                                channel_names=pipeline.feature_names,
+                                frame_rate=pipeline.frame_rate,
+                                titles=[("cross-subject " if i in cross_set else "") + f"window {i}" for i in order])
+            act["reconstruction_figure"] = f"reconstruction_{a}.{cfg.figure_format}"
+            if cfg.animate and skeleton is not None:
+                from ..viz.reconstruction import animate_reconstruction
+
+                animate_reconstruction(pipeline, triplets[0][0], triplets[0][1], idx, skeleton,
+                                       out / f"reconstruction_{a}.gif", part="left leg")
+                act["reconstruction_animation"] = f"reconstruction_{a}.gif"
+        except Exception as exc:  # noqa: BLE001 - a figure failure must not lose the numbers
+            act["reconstruction_figure_error"] = f"{type(exc).__name__}: {exc}"
+    for r in act["runs"]:
+        r.pop("_model", None)
+    return a, act, None
+
 def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
               log: Callable[[str], None] = print) -> dict:
     """Run every experiment on the actions found in ``data_dir`` and write the results to ``out_dir``.
@@ -399,106 +516,25 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
     names = cfg.actions or tuple(SPLITS)
     results: dict = {"config": json_safe(asdict(cfg)), "data_dir": str(root), "actions": {},
                      "splits": {a: json_safe(asdict(SPLITS[a])) for a in names if a in SPLITS}, "skipped": {}}
-    table_q = cfg.table_states
     for a in names:
         if a not in SPLITS:
             raise InvalidValueError(f"unknown action {a!r}; known: {', '.join(SPLITS)}")
-        split = SPLITS[a]
-        try:
-            pipeline, train, test, cross, skeleton, reference = load_action(split, root, cfg.window, cfg.train_stride, cfg.test_stride)
-        except Exception as exc:  # noqa: BLE001 - an absent action is reported, not fatal
-            from ..errors import PosehmmError
+    jobs = min(int(cfg.jobs), len(names))
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
 
-            if not isinstance(exc, PosehmmError):
-                raise
-            results["skipped"][a] = str(exc).splitlines()[0]
-            log(f"[{a}] skipped: {results['skipped'][a]}")
-            continue
-        groups = pipeline.channel_groups()
-        same = [i for i in range(len(test)) if i not in set(cross)]
-        subsets = {"cross_subject": cross, "same_subject": same} if cross else None
-        log(f"[{a}] {len(train)} training windows, {len(test)} test windows ({len(cross)} cross-subject), "
-            f"D={pipeline.feature_dim}")
-        act = {"num_train": len(train), "num_test": len(test), "num_cross_subject": len(cross),
-               "feature_dim": pipeline.feature_dim, "runs": [], "sweep": {}, "table": {}}
-        from ..metrics.synthesis import ssim_training
-
-        act["ssim_training"] = float(ssim_training(reference))
-        q_values = sorted(set(cfg.states) | {table_q})
-        animated = next((m for m in ("hhmm-a", "hhmm-m", "hmm") if m in cfg.methods), cfg.methods[-1])
-        for method in cfg.methods:
-            is_baseline = method in baseline_kinds()
-            qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
-            table_seeds = cfg.seeds[:cfg.baseline_seeds] if is_baseline else cfg.seeds
-            for q in qs:
-                # The sweep runs the first seed; the table's Q runs every seed (baselines, which have
-                # no Q, run the first baseline_seeds seeds).
-                for seed in (table_seeds if q == table_q else cfg.seeds[:1]):
-                    t0 = time.perf_counter()
-                    init = None
-                    if method == "hhmm-a":
-                        prev = [r for r in act["runs"] if r["method"] == "hhmm-m" and r["states"] == q and r["seed"] == seed]
-                        init = prev[0].get("_model") if prev else None
-                    model = fit_method(method, q, train, seed, adversarial_epochs=cfg.adversarial_epochs,
-                                       init_model=init, baseline_options=cfg.baseline_options.get(method))
-                    fit_s = time.perf_counter() - t0
-                    rec = _strip(_recon(model, test, groups, subsets))
-                    subs = rec.pop("subsets", {})
-                    run = {"method": method, "states": q, "seed": seed, "fit_seconds": fit_s,
-                           "reconstruction": rec}
-                    for name, r in subs.items():
-                        run[f"reconstruction_{name}"] = r
-                    if model.has_likelihood:
-                        run["likelihood"] = {k: v for k, v in evaluate_likelihood(model, test).items()
-                                             if k != "per_sequence"}
-                    if q == table_q:
-                        syn, gen = evaluate_synthesis(model, cfg.num_generated, cfg.window, reference, seed=seed)
-                        run["synthesis"] = syn
-                        if cfg.animate and seed == cfg.seeds[0] and method == animated:
-                            act["_animation"] = (method, gen[:3])
-                    if method == "hhmm-m":
-                        run["_model"] = model
-                    act["runs"].append(run)
-                    log(f"[{a}] {method:7s} Q={q:2d} seed={seed}: PCC {rec['mean']['pcc']:.4f} "
-                        f"MSE {rec['mean']['mse']:.4f}" +
-                        (f" LL/frame {run['likelihood']['per_frame_log_likelihood']:.2f}" if "likelihood" in run else "") +
-                        f" ({fit_s:.1f} s)")
-        _summarise(act, cfg)
-        _figure(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
-        act["figure"] = f"fig1_{a}.{cfg.figure_format}"
-        anim = act.pop("_animation", None)
-        if anim is not None:
-            try:
-                _animate(out / f"generated_{a}.gif", pipeline, anim[1], skeleton,
-                         [f"{a}: {label(anim[0])} sample {i + 1}" for i in range(len(anim[1]))])
-                act["animation"] = f"generated_{a}.gif"
-            except Exception as exc:  # noqa: BLE001 - an animation failure must not lose the numbers
-                act["animation_error"] = f"{type(exc).__name__}: {exc}"
-        best = [r for r in act["runs"] if r.get("_model") is not None and r["states"] == table_q]
-        if best and groups.get("left_leg"):
-            try:
-                from ..viz.reconstruction import plot_reconstruction
-
-                idx = groups["left_leg"]
-                cross_set = set((subsets or {}).get("cross_subject", []))
-                order = sorted(range(len(test)), key=lambda i: i not in cross_set)[:4]   # cross-subject first
-                triplets = reconstruct_hidden(best[0]["_model"], [test[i] for i in order], idx)
-                plot_reconstruction(triplets, out / f"reconstruction_{a}.{cfg.figure_format}",
-                                    channel_names=pipeline.feature_names,
-                                    frame_rate=pipeline.frame_rate,
-                                    titles=[("cross-subject " if i in cross_set else "") + f"window {i}" for i in order])
-                act["reconstruction_figure"] = f"reconstruction_{a}.{cfg.figure_format}"
-                if cfg.animate and skeleton is not None:
-                    from ..viz.reconstruction import animate_reconstruction
-
-                    animate_reconstruction(pipeline, triplets[0][0], triplets[0][1], idx, skeleton,
-                                           out / f"reconstruction_{a}.gif", part="left leg")
-                    act["reconstruction_animation"] = f"reconstruction_{a}.gif"
-            except Exception as exc:  # noqa: BLE001 - a figure failure must not lose the numbers
-                act["reconstruction_figure_error"] = f"{type(exc).__name__}: {exc}"
-        for r in act["runs"]:
-            r.pop("_model", None)
-        results["actions"][a] = act
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                                 initializer=_worker_init) as pool:
+            outcomes = list(pool.map(_run_action, names, [cfg] * len(names), [root] * len(names),
+                                     [out] * len(names), [None] * len(names)))
+    else:
+        outcomes = [_run_action(a, cfg, root, out, log) for a in names]
+    for a, act, reason in outcomes:
+        if act is None:
+            results["skipped"][a] = reason
+        else:
+            results["actions"][a] = act
     if not results["actions"]:
         raise InvalidValueError(f"no action of {', '.join(names)} could be loaded from {root}: "
                                 + "; ".join(f"{k}: {v}" for k, v in results["skipped"].items()))
