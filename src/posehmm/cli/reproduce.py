@@ -20,13 +20,14 @@ def register(sub) -> None:
                          "tables (tables_loso.md, loso.json); it uses --actions, --methods, --table-states (Q), "
                          "--seeds, --epochs and --quick")
     rp.add_argument("--actions", nargs="+", help="subset of actions (walking running boxing jumping_jacks)")
-    rp.add_argument("--methods", nargs="+", help="model kinds (default hmm hhmm-m hhmm-a; also crbm erd gpdm; aliases ml, adversarial)")
+    rp.add_argument("--methods", nargs="+", help="model kinds (default: hmm hhmm-m hhmm-a crbm erd gpdm tsbn; --quick: hmm hhmm-m hhmm-a; "
+                         "aliases ml, adversarial)")
     rp.add_argument("--states", nargs="+", type=int_at_least(2), help="Q values of the sweep (Fig. 1)")
     rp.add_argument("--table-states", type=int_at_least(2), help="Q used for the tables (default 10)")
     rp.add_argument("--seeds", nargs="+", type=int_at_least(0), help="seeds (default 0 1 2; --quick: 0)")
     rp.add_argument("--epochs", type=int_at_least(1), help="adversarial epochs per HHMM-A fit")
     rp.add_argument("--baseline-seeds", type=int_at_least(1), metavar="N",
-                    help="run the baselines (crbm erd gpdm) on the first N seeds (default 1)")
+                    help="run the baselines (crbm erd gpdm tsbn) on the first N seeds (default 3: every default seed)")
     rp.add_argument("--baseline-option", action="append", default=[], metavar="METHOD.NAME=VALUE",
                     help="constructor argument of a baseline, e.g. erd.num_steps=500 (repeatable)")
     rp.add_argument("--no-animation", action="store_true", help="skip the GIFs of generated motion")

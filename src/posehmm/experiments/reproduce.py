@@ -2,8 +2,8 @@
 
 For every action found under the data directory it fits the preprocessing pipeline on a
 documented, trial-disjoint training split, trains HMM, HHMM-M and HHMM-A for a sweep over the
-number of states Q and several seeds, and the baselines CRBM, ERD and GPDM (which have no Q) on the
-first ``baseline_seeds`` seeds, and evaluates
+number of states Q and several seeds, and the baselines CRBM, ERD, GPDM and TSBN (which have no Q)
+on the first ``baseline_seeds`` seeds, and evaluates
 
 * missing-body-part reconstruction (left leg and right arm hidden for the first half of each
   test window; PCC and MSE in z-units; Tables 1-2 and Fig. 1a),
@@ -108,7 +108,7 @@ class ReproduceConfig:
     train_stride: int = 10
     test_stride: int = 30
     adversarial_epochs: int = 30
-    baseline_seeds: int = 1
+    baseline_seeds: int = 3
     baseline_options: dict = field(default_factory=dict)
     num_generated: int = 100
     animate: bool = True
