@@ -662,7 +662,7 @@ def _write_outputs(out: Path, results: dict) -> None:
     md = ["# posehmm reproduce", "",
           f"Data: `{results['data_dir']}`; {results['seconds']:.0f} s; configuration in `results.json`.",
           "Ours: mean ± std over seeds at Q = " + str(results["config"]["table_states"]) +
-          " (the baselines CRBM, ERD and GPDM have no Q; they run the first " + str(results["config"]["baseline_seeds"]) +
+          " (the baselines CRBM, ERD, GPDM and TSBN have no Q; they run the first " + str(results["config"]["baseline_seeds"]) +
           " seed(s)); PCC/MSE averaged over the left-leg and right-arm conditions (first half of each test window hidden).",
           "Cells: ours, mean ± std over seeds, with the paper's number in [brackets]; methods that did not run "
           "have the paper's column only.",
