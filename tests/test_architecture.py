@@ -23,7 +23,8 @@ from posehmm import registry
 SRC = Path(posehmm.__file__).parent
 
 LAYERS = [
-    {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "runtime", "registry"},
+    {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "runtime", "configs",
+     "registry"},
     {"params"},
     {"hmm", "gradients"},
     {"priors"},

@@ -35,7 +35,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import time
 from functools import partial
@@ -55,6 +54,7 @@ from ..hmm.batch import pad_batch
 from ..hmm.gradients import softmax_logit_grad
 from .generator import (GeneratedBatch, GeneratorParams, prior_score, sample_batch, sequence_hmm,
                                 to_hyper, to_unconstrained)
+from ..configs.adversarial import COMPARE, DISCRIMINATORS, ESTIMATORS, GENERATOR_LOSSES, LEARNABLE, AdversarialConfig
 from ..params import HHMMHyper
 from . import cnn_discriminator as _cnn
 from . import discriminator as _hmmd
@@ -85,140 +85,9 @@ __all__ = [
     "velocity_log_spectrum",
 ]
 
-DISCRIMINATORS = ("hmm", "cnn")
-ESTIMATORS = ("score", "reparam", "pathwise")
-GENERATOR_LOSSES = ("nonsaturating", "minimax")
-COMPARE = ("frames", "mean_path")
-LEARNABLE = ("pi", "sigma", "eta", "mu0", "s0")
-"""Short names of the generator's parameters, in :class:`~posehmm.learn.generator.GeneratorParams` order."""
 CHECKPOINT_NAME = "adversarial_checkpoint.npz"
 CHECKPOINT_FORMAT = "posehmm.adversarial-checkpoint"
 CHECKPOINT_VERSION = 2
-
-
-@dataclasses.dataclass(frozen=True)
-class AdversarialConfig:
-    """Hyperparameters of the adversarial schedule (defaults: method.md §3.2 / C20 CMU config).
-
-    Attributes:
-        discriminator: ``"hmm"`` (HMM pair) or ``"cnn"``.
-        estimator: generator gradient, ``"score"``, ``"reparam"`` or ``"pathwise"`` (default: on CMU
-            walking at the HHMM-M solution its variance for :math:`\\mu_0, \\tau, \\kappa` is about
-            1e-4 of the score function's; ``"reparam"`` is *not* always lower than ``"score"``:
-            with a tight prior, small :math:`s_0`, the prior score is the quieter one).
-        generator_loss: ``"nonsaturating"`` (:math:`-\\log D`) or ``"minimax"`` (:math:`\\log(1-D)`).
-        epochs: passes over the real sequences.
-        batch_size: real sequences per minibatch (as many generated ones are drawn).
-        learning_rate: both players' initial learning rate (HMM discriminator and generator).
-        decay_rate, decay_every: the learning rate is multiplied by ``decay_rate`` every
-            ``decay_every`` epochs.
-        log_scale_factor: learning-rate factor of log-scale parameters (:math:`\\kappa`, :math:`\\tau`).
-        momentum: fraction of the previous velocity kept (C20: ``1 - a = 0.1``).
-        clip: element-wise gradient clipping threshold.
-        discriminator_states: :math:`Q_d` of each HMM of the pair (C20 CMU: 3).
-        discriminator_init: ``"fit"`` (EM of :math:`\\phi^-` on initial generator samples) or ``"copy"``.
-        em_iters: Baum-Welch iterations of the pair's initialisation.
-        cnn_hidden, cnn_kernel: width and temporal kernel of the CNN.
-        cnn_learning_rate: Adam learning rate of the CNN (same decay and clipping).
-        centre: the per-sequence transform of the HMM family (``HHMM(centre=True)``): real
-            sequences are centred on their own channel means before training, and so is every
-            generated sequence before the discriminator sees it (differentiably, so the pathwise
-            gradient flows through it). The discriminator then judges the shape of the motion, not
-            a subject's posture offsets, which the transform removes at test time anyway.
-        scale_floor: with ``centre``, also divide each channel by ``max(its std, scale_floor)``.
-        smoothing: the discriminator sees real and generated sequences through a centred moving
-            average of this many frames (odd; 1 = as they are). An HMM's frames scatter
-            independently around their state means, so its motion is rougher than real motion
-            whatever the prior; smoothing hides that cue, which no hyperparameter of the prior can
-            change, and leaves the discriminator the state-level structure the prior governs.
-        learn: which generator parameters move (:data:`LEARNABLE`): ``pi`` (:math:`\\pi`), ``sigma``
-            (:math:`\\sigma`), ``eta`` (:math:`\\eta`), ``mu0`` (:math:`\\mu_0`), ``s0`` (:math:`s_0`);
-            the others keep their HHMM-M values.
-        anchor: weight :math:`\\lambda` of a quadratic pull towards the start (the HHMM-M solution),
-            :math:`\\tfrac\\lambda2\\lVert(\\mu_0-\\mu_0^{start})/s_0^{start}\\rVert^2` plus
-            :math:`\\tfrac\\lambda2\\lVert u-u^{start}\\rVert^2` for the other unconstrained parameters
-            :math:`u` (a trust region around the maximum-likelihood hyperparameters); 0 = none.
-        compare: what of a generated sequence the discriminator judges: ``"frames"``, the sampled
-            :math:`x_t = \\mu_{z_t} + \\sigma_{z_t}\\epsilon_t` (method.md §3.2), or ``"mean_path"``,
-            its noise-free state-mean path :math:`\\mu_{z_t}`, the quantity an imputation
-            :math:`\\sum_q\\gamma_t(q)\\mu_q` is made of (with ``smoothing`` to round its steps).
-            :math:`\\sigma` then gets no gradient and :math:`\\pi` the score of :math:`z_1`.
-            Needs ``estimator`` ``"pathwise"`` or ``"score"``.
-    """
-
-    discriminator: str = "hmm"
-    estimator: str = "pathwise"
-    generator_loss: str = "nonsaturating"
-    epochs: int = 120
-    batch_size: int = 8
-    learning_rate: float = 5e-2
-    decay_rate: float = 0.9
-    decay_every: int = 10
-    log_scale_factor: float = 0.1
-    momentum: float = 0.1
-    clip: float = 1.0
-    discriminator_states: int = 3
-    discriminator_init: str = "fit"
-    em_iters: int = 20
-    cnn_hidden: int = 32
-    cnn_kernel: int = 5
-    cnn_learning_rate: float = 1e-3
-    centre: bool = False
-    scale_floor: float = 0.0
-    smoothing: int = 1
-    learn: tuple[str, ...] = ("pi", "sigma", "eta", "mu0", "s0")
-    anchor: float = 0.0
-    compare: str = "frames"
-
-    def __post_init__(self):
-        # a static argument of the jitted step: it must hash, so lists (from JSON, configs) become tuples
-        if not isinstance(self.learn, tuple):
-            object.__setattr__(self, "learn", tuple([self.learn] if isinstance(self.learn, str) else self.learn))
-
-    def validate(self) -> None:
-        """Raise :class:`~posehmm.errors.InvalidValueError` naming the first bad field."""
-        choices = {"discriminator": DISCRIMINATORS, "estimator": ESTIMATORS,
-                   "generator_loss": GENERATOR_LOSSES, "discriminator_init": ("fit", "copy"),
-                   "compare": COMPARE}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise InvalidValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
-                                        f"got {getattr(self, name)!r}")
-        for name in ("epochs", "batch_size", "decay_every", "discriminator_states", "cnn_hidden",
-                     "cnn_kernel"):
-            if int(getattr(self, name)) < 1:
-                raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.em_iters < 0:
-            raise InvalidValueError(f"em_iters must be >= 0, got {self.em_iters}")
-        if not (math.isfinite(float(self.scale_floor)) and self.scale_floor >= 0):
-            raise InvalidValueError(f"scale_floor must be a finite number >= 0, got {self.scale_floor}")
-        if self.scale_floor > 0 and not self.centre:
-            raise InvalidValueError("scale_floor > 0 needs centre=True")
-        for name in ("learning_rate", "decay_rate", "log_scale_factor", "clip", "cnn_learning_rate"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise InvalidValueError(f"{name} must be a positive finite number, got {v}")
-        if not (0.0 <= self.momentum < 1.0):
-            raise InvalidValueError(f"momentum must be in [0, 1), got {self.momentum}")
-        if self.compare == "mean_path" and self.estimator == "reparam":
-            raise InvalidValueError("compare='mean_path' needs estimator 'pathwise' or 'score' (the reparam "
-                                    "estimator differentiates the frames' density, which a mean path does not have)")
-        bad = [k for k in self.learn if k not in LEARNABLE]
-        if bad or not self.learn:
-            raise InvalidValueError(f"learn must name some of {', '.join(LEARNABLE)}, got {list(self.learn)}")
-        if not (math.isfinite(float(self.anchor)) and self.anchor >= 0):
-            raise InvalidValueError(f"anchor must be a finite number >= 0, got {self.anchor}")
-        if int(self.smoothing) < 1 or self.smoothing % 2 == 0:
-            raise InvalidValueError(f"smoothing must be an odd number >= 1, got {self.smoothing}")
-        if self.cnn_kernel % 2 == 0:
-            raise InvalidValueError(f"cnn_kernel must be odd, got {self.cnn_kernel}")
-
-    def resume_key(self) -> dict:
-        """Fields a resumed run must share with the checkpoint (all but ``epochs``)."""
-        d = dataclasses.asdict(self)
-        d.pop("epochs")
-        d["learn"] = list(d["learn"])             # as JSON gives it back
-        return d
 
 
 class AdvState(NamedTuple):

@@ -19,108 +19,24 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import coerce_config_fields
+from ..configs.hmm import EBConfig
 from ..errors import ConvergenceWarning, InvalidValueError, ShapeError
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..params import HHMMHyper, SequenceParams, prior_mean
 from ..priors import dirichlet, gaussian
 from .init import kmeans_params
-from .map_em import TRANSITION_UPDATES, MapEMResult, map_em
+from .map_em import MapEMResult, map_em
 
 __all__ = ["EBConfig", "EBInfo", "fit_empirical_bayes", "initial_hyper", "hyper_update"]
 
 ETA_EPS = 1e-2
 """The :math:`\\epsilon_\\eta` added to the initial concentrations :math:`c A_{init}`."""
-
-
-@dataclass(frozen=True)
-class EBConfig:
-    """Settings of :func:`fit_empirical_bayes` (all JSON-serialisable).
-
-    Attributes:
-        num_states: ``Q``.
-        tie_means: share :math:`\\mu` across sequences (method.md §1.3).
-        transition_update: ``"mean"`` (posterior mean, default) or ``"mode"`` (MAP mode; then
-            :math:`\\eta` is kept :math:`\\ge 1`, where the mode exists).
-        concentration: :math:`c` of the initial :math:`\\eta = c A_{init} + 0.01`; None means ``Q``.
-        max_iter: maximum number of outer (Step 4) updates.
-        tol: outer stop: relative change of eq. (18).
-        map_em_iters: maximum MAP-EM iterations per Step 3.
-        map_em_tol: MAP-EM stop: relative change of its objective.
-        min_variance: floor :math:`\\epsilon_\\Sigma` added to the emission variances.
-        min_prior_variance: absolute floor :math:`\\epsilon` added to :math:`s_0^2`.
-        prior_variance_floor: also add this fraction of :math:`\\sigma^2_{qd}` to :math:`s_{0,qd}^2`,
-            i.e. the prior on a state mean is worth at most ``1/prior_variance_floor`` frames. Without
-            it the joint-mode fixed point collapses :math:`s_0^2` to :math:`\\epsilon` whenever the
-            between-sequence spread is below ~3 times the per-sequence estimation noise
-            (few sequences), and adaptation to a new subject becomes impossible.
-        dirichlet_min_std: skip the precision update of a row of :math:`\\eta` whose entries vary
-            across sequences by less than this standard deviation.
-        max_precision: cap on :math:`\\sum_j \\eta_{qj}`.
-        warm_start: start each Step 3 from the previous :math:`\\theta^*` (True) or from the prior
-            mean (False); the first Step 3 always starts at the prior mean.
-        n_init: k-means restarts.
-        seed: seed of the k-means initialisation (the only random step).
-        centre: (used by the model classes) centre every sequence on the mean of its observed
-            entries before fitting, adapting, scoring and imputing, and add the mean back to the
-            imputation: a per-sequence offset shared by all states that removes a subject's
-            posture offsets (docs/cross_subject.md). Samples and ``adapt``'s parameters live in the
-            transformed coordinates (each sequence at the training average). Scores are then
-            conditional on each sequence's own mean: compare them only between models with the
-            same transform. False is Algorithm 1 as the paper states it.
-        scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
-            scale_floor)`` (per sequence; the imputation is scaled back and scores include the
-            log-Jacobian); 0 centres only.
-    """
-
-    num_states: int = 10
-    tie_means: bool = False
-    transition_update: str = "mean"
-    concentration: float | None = None
-    max_iter: int = 30
-    tol: float = 1e-4
-    map_em_iters: int = 10
-    map_em_tol: float = 1e-4
-    min_variance: float = 1e-3
-    min_prior_variance: float = 1e-6
-    prior_variance_floor: float = 0.1
-    dirichlet_min_std: float = 1e-3
-    max_precision: float = 1e6
-    warm_start: bool = True
-    n_init: int = 10
-    seed: int = 0
-    centre: bool = False
-    scale_floor: float = 0.0
-
-    def __post_init__(self):
-        coerce_config_fields(self)                    # plain Python types (JSON, one jit cache entry)
-        if self.concentration is not None:
-            object.__setattr__(self, "concentration", float(self.concentration))
-        if int(self.num_states) < 1:
-            raise InvalidValueError(f"num_states must be >= 1, got {self.num_states}")
-        if self.transition_update not in TRANSITION_UPDATES:
-            raise InvalidValueError(f"transition_update must be one of {TRANSITION_UPDATES}, got {self.transition_update!r}")
-        for name in ("max_iter", "map_em_iters", "n_init"):
-            if int(getattr(self, name)) < (0 if name != "n_init" else 1):
-                raise InvalidValueError(f"{name} must be non-negative (n_init >= 1), got {getattr(self, name)}")
-        for name in ("tol", "map_em_tol", "dirichlet_min_std", "prior_variance_floor", "scale_floor"):
-            if not float(getattr(self, name)) >= 0:
-                raise InvalidValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("min_variance", "min_prior_variance", "max_precision"):
-            if not float(getattr(self, name)) > 0:
-                raise InvalidValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.concentration is not None and not float(self.concentration) > 0:
-            raise InvalidValueError(f"concentration must be > 0, got {self.concentration}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class EBInfo(NamedTuple):

@@ -15,14 +15,13 @@ Examples:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._random import as_key
-from .._validate import check_sample_args, coerce_config_fields
+from .._validate import check_sample_args
+from ..configs.hmm import HMMConfig
 from ..errors import InvalidValueError
 from ..params import HHMMHyper, HMMParams, SequenceParams
 from ..learn.em import fit_em
@@ -34,36 +33,6 @@ from .hhmm import (_batch_impute, _keep_observed, _log_jacobian, _prepare, _undo
                    sample_sequences)
 
 __all__ = ["GaussianHMM", "HMMConfig"]
-
-
-@dataclass(frozen=True)
-class HMMConfig:
-    """Settings of :class:`GaussianHMM` (JSON-serialisable): ``num_states``, Baum-Welch ``max_iter`` and
-    relative ``tol``, variance floor ``min_variance``, k-means ``n_init`` and ``seed``; ``centre``
-    and ``scale_floor`` as in :class:`~posehmm.learn.empirical_bayes.EBConfig`."""
-
-    num_states: int = 10
-    max_iter: int = 100
-    tol: float = 1e-4
-    min_variance: float = 1e-3
-    n_init: int = 10
-    seed: int = 0
-    centre: bool = False
-    scale_floor: float = 0.0
-
-    def __post_init__(self):
-        coerce_config_fields(self)
-        if int(self.num_states) < 1:
-            raise InvalidValueError(f"num_states must be >= 1, got {self.num_states}")
-        if int(self.max_iter) < 0 or int(self.n_init) < 1:
-            raise InvalidValueError(f"max_iter must be >= 0 and n_init >= 1, got {self.max_iter}, {self.n_init}")
-        if not float(self.tol) >= 0 or not float(self.min_variance) > 0:
-            raise InvalidValueError(f"tol must be >= 0 and min_variance > 0, got {self.tol}, {self.min_variance}")
-        if not float(self.scale_floor) >= 0:
-            raise InvalidValueError(f"scale_floor must be >= 0, got {self.scale_floor}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def _as_hyper(params: HMMParams) -> HHMMHyper:

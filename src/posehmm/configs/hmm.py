@@ -1,0 +1,124 @@
+"""Configurations of the HMM family: the plain HMM (:class:`HMMConfig`) and HHMM-M, Algorithm 1
+(:class:`EBConfig`), with the bounds of every field (:mod:`posehmm.configs.fields`). No JAX."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from .fields import check, option
+
+__all__ = ["HMMConfig", "EBConfig", "TRANSITION_UPDATES", "MAX_STATES", "MAX_SEED"]
+
+TRANSITION_UPDATES = ("mean", "mode")
+"""How MAP-EM updates :math:`A_n`: the Dirichlet posterior mean or its mode."""
+MAX_STATES = 1000
+"""Largest ``num_states`` a configuration accepts."""
+MAX_SEED = 2 ** 63 - 1
+"""Largest seed a configuration accepts (every seed is an int in ``[0, MAX_SEED]``)."""
+
+CENTRE_HELP = ("centre every sequence on its observed mean before fitting, scoring and imputing (the mean is "
+               "added back to imputations; samples stay in the centred coordinates): carries a model over to "
+               "subjects it was not trained on (docs/cross_subject.md). Default off: Algorithm 1 as the paper "
+               "states it")
+SCALE_FLOOR_HELP = ("with --centre, also divide each channel by max(its observed std, S) per sequence (z-units; 1 is "
+                    "a good start)")
+
+
+def centre_option():
+    """The ``centre`` field of the per-sequence transform (``--centre``)."""
+    return option(False, flag="--centre", help=CENTRE_HELP)
+
+
+def scale_floor_option():
+    """The ``scale_floor`` field of the per-sequence transform (``--scale-floor S``, S > 0)."""
+    return option(0.0, low=0.0, high=1e6, flag="--scale-floor", metavar="S", help=SCALE_FLOOR_HELP,
+                  flag_bounds={"low_open": True})
+
+
+@dataclass(frozen=True)
+class HMMConfig:
+    """Settings of :class:`~posehmm.models.gaussian_hmm.GaussianHMM` (JSON-serialisable): ``num_states``,
+    Baum-Welch ``max_iter`` and relative ``tol``, variance floor ``min_variance``, k-means ``n_init``
+    and ``seed``; ``centre`` and ``scale_floor`` as in :class:`EBConfig`."""
+
+    num_states: int = option(10, low=1, high=MAX_STATES)
+    max_iter: int = option(100, low=0, high=100_000)
+    tol: float = option(1e-4, low=0.0)
+    min_variance: float = option(1e-3, low=0.0, low_open=True)
+    n_init: int = option(10, low=1, high=1000)
+    seed: int = option(0, low=0, high=MAX_SEED)
+    centre: bool = centre_option()
+    scale_floor: float = scale_floor_option()
+
+    def __post_init__(self):
+        check(self)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class EBConfig:
+    """Settings of HHMM-M, Algorithm 1 (:func:`~posehmm.learn.empirical_bayes.fit_empirical_bayes`;
+    all JSON-serialisable).
+
+    Attributes:
+        num_states: ``Q``.
+        tie_means: share :math:`\\mu` across sequences (method.md §1.3).
+        transition_update: ``"mean"`` (posterior mean, default) or ``"mode"`` (MAP mode; then
+            :math:`\\eta` is kept :math:`\\ge 1`, where the mode exists).
+        concentration: :math:`c` of the initial :math:`\\eta = c A_{init} + 0.01`; None means ``Q``.
+        max_iter: maximum number of outer (Step 4) updates.
+        tol: outer stop: relative change of eq. (18).
+        map_em_iters: maximum MAP-EM iterations per Step 3.
+        map_em_tol: MAP-EM stop: relative change of its objective.
+        min_variance: floor :math:`\\epsilon_\\Sigma` added to the emission variances.
+        min_prior_variance: absolute floor :math:`\\epsilon` added to :math:`s_0^2`.
+        prior_variance_floor: also add this fraction of :math:`\\sigma^2_{qd}` to :math:`s_{0,qd}^2`,
+            i.e. the prior on a state mean is worth at most ``1/prior_variance_floor`` frames. Without
+            it the joint-mode fixed point collapses :math:`s_0^2` to :math:`\\epsilon` whenever the
+            between-sequence spread is below ~3 times the per-sequence estimation noise
+            (few sequences), and adaptation to a new subject becomes impossible.
+        dirichlet_min_std: skip the precision update of a row of :math:`\\eta` whose entries vary
+            across sequences by less than this standard deviation.
+        max_precision: cap on :math:`\\sum_j \\eta_{qj}`.
+        warm_start: start each Step 3 from the previous :math:`\\theta^*` (True) or from the prior
+            mean (False); the first Step 3 always starts at the prior mean.
+        n_init: k-means restarts.
+        seed: seed of the k-means initialisation (the only random step).
+        centre: (used by the model classes) centre every sequence on the mean of its observed
+            entries before fitting, adapting, scoring and imputing, and add the mean back to the
+            imputation: a per-sequence offset shared by all states that removes a subject's
+            posture offsets (docs/cross_subject.md). Samples and ``adapt``'s parameters live in the
+            transformed coordinates (each sequence at the training average). Scores are then
+            conditional on each sequence's own mean: compare them only between models with the
+            same transform. False is Algorithm 1 as the paper states it.
+        scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
+            scale_floor)`` (per sequence; the imputation is scaled back and scores include the
+            log-Jacobian); 0 centres only.
+    """
+
+    num_states: int = option(10, low=1, high=MAX_STATES)
+    tie_means: bool = option(False)
+    transition_update: str = option("mean", choices=TRANSITION_UPDATES)
+    concentration: float | None = option(None, kind="float", low=0.0, low_open=True)
+    max_iter: int = option(30, low=0, high=100_000)
+    tol: float = option(1e-4, low=0.0)
+    map_em_iters: int = option(10, low=0, high=100_000)
+    map_em_tol: float = option(1e-4, low=0.0)
+    min_variance: float = option(1e-3, low=0.0, low_open=True)
+    min_prior_variance: float = option(1e-6, low=0.0, low_open=True)
+    prior_variance_floor: float = option(0.1, low=0.0)
+    dirichlet_min_std: float = option(1e-3, low=0.0)
+    max_precision: float = option(1e6, low=0.0, low_open=True)
+    warm_start: bool = option(True)
+    n_init: int = option(10, low=1, high=1000)
+    seed: int = option(0, low=0, high=MAX_SEED)
+    centre: bool = centre_option()
+    scale_floor: float = scale_floor_option()
+
+    def __post_init__(self):
+        check(self)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
