@@ -12,7 +12,7 @@ import pytest
 from posehmm.errors import InvalidValueError
 from posehmm.learn import adversarial as adv
 from posehmm.learn import generator as G
-from posehmm.models.base import centre_on_observed
+from posehmm.transform import centre_on_observed
 from posehmm.params import HHMMHyper
 
 

@@ -25,7 +25,7 @@ SRC = Path(posehmm.__file__).parent
 LAYERS = [
     {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "runtime", "configs",
      "registry"},
-    {"params"},
+    {"params", "transform"},
     {"hmm", "gradients"},
     {"priors"},
     {"learn"},

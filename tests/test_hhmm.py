@@ -324,7 +324,7 @@ def test_centred_models_are_equivariant_to_constant_offsets(cls):
     """With centre=True a constant per-channel offset c (a subject's posture) moves the imputation
     by c and leaves the score unchanged: exactly, whatever the model learned."""
     from posehmm import models
-    from posehmm.models.base import centre_on_observed
+    from posehmm.transform import centre_on_observed
 
     rng = np.random.default_rng(4)
     seqs = [rng.normal(size=(30, 3)) + np.array([0.0, 2.0, -1.0]) * (i % 2) for i in range(6)]

@@ -222,3 +222,31 @@ def coerce_config_fields(config) -> None:
     for f in dataclasses.fields(config):
         if type(f.default) in (bool, int, float):
             object.__setattr__(config, f.name, type(f.default)(getattr(config, f.name)))
+
+
+def check_missing(name: str, x, observed, *, emission_dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The one check of a sequence with missing entries (``reconstruct``'s input): ``x (T, D)``
+    numeric with at least one frame (``D = emission_dim`` when given), ``observed (T, D)`` bool or
+    0/1, and ``x`` finite where observed (anything, NaN included, where not).
+
+    Returns ``(x, observed)``: ``x`` as a float array (float64 unless it is already a float type)
+    with 0 at the missing entries, ``observed`` as bool.
+    """
+    a = np.asarray(x)
+    if a.ndim != 2:
+        raise ShapeError(f"{name} must be 2-D (num_timesteps, emission_dim), got shape {a.shape}")
+    if emission_dim is not None and a.shape[1] != emission_dim:
+        raise ShapeError(f"{name} has {a.shape[1]} channels but the model expects emission_dim={emission_dim}")
+    if a.shape[0] == 0:
+        raise InvalidValueError(f"{name} is empty (0 frames)")
+    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
+        raise InvalidValueError(f"{name} must be numeric, got dtype {a.dtype}")
+    a = a if np.issubdtype(a.dtype, np.floating) else a.astype(np.float64)
+    check_observed("observed", observed, a.shape)
+    o = np.asarray(observed).astype(bool)
+    bad = o & ~np.isfinite(a)
+    if bad.any():
+        t = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise InvalidValueError(f"{name} has non-finite values at observed entries (first at frame {t}); only "
+                                f"hidden entries may be NaN")
+    return np.where(o, a, 0.0).astype(a.dtype), o

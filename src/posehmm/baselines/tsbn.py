@@ -369,7 +369,7 @@ class TSBN(Baseline):
         ``key`` (default: from the model's seed). A **bound**: compare it with exact log-likelihoods
         only as such. ``adapt`` is accepted for the common interface and ignored (nothing is adapted)."""
         del adapt
-        from ..models.base import _make_score
+        from ..models.base import make_score
 
         self._require_fitted("score")
         seqs = check_sequences(sequences, min_frames=1, emission_dim=self.emission_dim)
@@ -379,7 +379,7 @@ class TSBN(Baseline):
         key = as_key(self.seed + 1 if key is None else key)
         u = jax.random.uniform(key, (x.shape[0], k, x.shape[1], self.num_hidden), dtype)
         ll = np.asarray(_iw_bound(self.params, jnp.asarray(x), jnp.asarray(mask), u), np.float64)
-        return _make_score(ll, [s.shape[0] for s in seqs])
+        return make_score(ll, [s.shape[0] for s in seqs])
 
     def _reconstruct_one(self, x, obs) -> np.ndarray:
         dtype = self.params.c.dtype

@@ -194,7 +194,7 @@ def _model_view(model, seqs: list[np.ndarray]) -> list[np.ndarray]:
     config = getattr(model, "config", None)
     if not getattr(config, "centre", False):
         return seqs
-    from ..models.base import centre_on_observed
+    from ..transform import centre_on_observed
 
     return [centre_on_observed(s, None, config.scale_floor)[0] for s in seqs]
 
@@ -351,7 +351,7 @@ def collapse_diagnostics(model, sequences, channel_idx, *, frames: str = "first-
 
     from ..hmm import posteriors
     from ..metrics.reconstruction import hide_mask
-    from ..models.base import centre_on_observed
+    from ..transform import centre_on_observed
 
     rows = []
     hyper = model.hyper

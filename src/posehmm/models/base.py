@@ -20,7 +20,7 @@ from .._progress import progress_bar
 from ..errors import InvalidValueError
 from ..params import SequenceParams
 
-__all__ = ["MotionModel", "FitInfo", "Score", "Samples", "iteration_bar", "centre_on_observed", "Offset"]
+__all__ = ["MotionModel", "FitInfo", "Score", "Samples", "iteration_bar", "make_score"]
 
 
 class FitInfo(NamedTuple):
@@ -88,7 +88,8 @@ class Samples(NamedTuple):
     theta: SequenceParams | None
 
 
-def _make_score(ll, lengths) -> Score:
+def make_score(ll, lengths) -> Score:
+    """The :class:`Score` of per-sequence log-likelihoods ``ll (N,)`` over ``lengths (N,)`` frames."""
     ll = np.asarray(ll, np.float64)
     lengths = np.asarray(lengths)
     per = ll / lengths
@@ -184,33 +185,3 @@ def iteration_bar(desc: str, callback=None, progress: bool = False, first: int =
         yield step
     finally:
         bar.close()
-
-
-class Offset(NamedTuple):
-    """The per-sequence transform of the ``centre`` option: ``x' = (x - mean) / scale`` per channel."""
-
-    mean: np.ndarray
-    scale: np.ndarray
-
-
-def centre_on_observed(x, observed=None, scale_floor: float = 0.0) -> tuple[np.ndarray, Offset]:
-    """``(x', offset)`` for one ``(T, D)`` sequence: ``x' = (x - mean) / scale`` on the observed
-    entries (unobserved ones stay 0), with ``mean (D,)`` each channel's mean over its observed
-    frames (all frames without ``observed``; 0 for a channel with none) and ``scale`` 1, or, when
-    ``scale_floor > 0``, ``max(observed std, scale_floor)``.
-
-    The per-sequence transform of the ``centre`` option: it removes a subject's constant posture
-    offsets (and, with a floor, rescales its range of motion) before the states see the data, in
-    the spirit of cepstral mean (and variance) normalisation.
-    """
-    a = np.asarray(x)
-    dtype = a.dtype if np.issubdtype(a.dtype, np.floating) else np.float64
-    a = a.astype(np.float64)
-    o = np.ones(a.shape, bool) if observed is None else np.asarray(observed, bool)
-    count = o.sum(axis=0)
-    mean = np.where(count > 0, np.where(o, a, 0.0).sum(axis=0) / np.maximum(count, 1), 0.0)
-    scale = np.ones(a.shape[1])
-    if scale_floor > 0:
-        var = np.where(o, (a - mean) ** 2, 0.0).sum(axis=0) / np.maximum(count, 1)
-        scale = np.where(count > 0, np.maximum(np.sqrt(var), float(scale_floor)), 1.0)
-    return np.where(o, (a - mean) / scale, 0.0).astype(dtype), Offset(mean, scale)

@@ -23,23 +23,25 @@ from .._random import as_key
 from .._validate import check_sample_args
 from ..configs.hmm import HMMConfig
 from ..errors import InvalidValueError
-from ..params import HHMMHyper, HMMParams, SequenceParams
+from ..params import HMMParams, SequenceParams
 from ..learn.em import fit_em
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
-from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
-from .hhmm import (_batch_impute, _keep_observed, _log_jacobian, _prepare, _undo, batch_log_likelihood,
-                   sample_sequences)
+from ..hmm.inference import log_likelihood
+from ..transform import SequenceTransform
+from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
+from .batch import as_lists, impute, prepare, require_mask, restore
+from .hhmm import sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
 
-def _as_hyper(params: HMMParams) -> HHMMHyper:
-    """The plain HMM as a degenerate HHMM (prior terms unused): lets it share the compiled E-step."""
-    q = params.num_states
-    ones = jnp.ones((q, q), params.means.dtype)
-    return HHMMHyper(params.initial_probs, params.log_sigma, ones, params.means, jnp.zeros_like(params.means))
+@jax.jit
+def batch_log_likelihood(params: HMMParams, x, mask, observed) -> jax.Array:
+    """``(N,)`` :math:`\\log P(X_n)` of a padded batch under one HMM: the engine's
+    :func:`~posehmm.hmm.log_likelihood`, vmapped."""
+    return jax.vmap(log_likelihood, in_axes=(None, 0, 0, 0))(params, x, mask, observed)
 
 
 @register_kind("hmm")
@@ -111,7 +113,7 @@ class GaussianHMM(MotionModel):
         start = time.perf_counter()
         seqs = check_sequences(sequences)
         if self.config.centre:
-            seqs = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in seqs]
+            seqs = [self.transform.forward(s)[0] for s in seqs]
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
@@ -130,10 +132,14 @@ class GaussianHMM(MotionModel):
         self.info = FitInfo("hmm", trace, len(trace), conv, time.perf_counter() - start, None)
         return self
 
+    @property
+    def transform(self) -> SequenceTransform:
+        """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
+        return SequenceTransform(self.config.centre, self.config.scale_floor)
+
     def _batch(self, sequences, observed=None):
         self._require_fitted()
-        return _prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.config.centre,
-                        self.config.scale_floor)
+        return prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.transform)
 
     def _theta_batch(self, n: int) -> SequenceParams:
         p = self.params
@@ -148,9 +154,9 @@ class GaussianHMM(MotionModel):
     def score(self, sequences, *, adapt: bool = True, num_samples: int = 0, key=None) -> Score:
         """Per-frame log-likelihood :math:`\\log P(X_n)/T_n` (``adapt``/``num_samples``/``key`` are accepted and
         ignored, for API parity with :class:`~posehmm.models.hhmm.HHMM`)."""
-        _, x, mask, o, lengths, offsets = self._batch(sequences)
-        ll = batch_log_likelihood(_as_hyper(self.params), self._theta_batch(x.shape[0]), x, mask, o)
-        return _make_score(np.asarray(ll) - _log_jacobian(offsets, lengths), lengths)
+        b = self._batch(sequences)
+        ll = batch_log_likelihood(self.params, b.x, b.mask, b.observed)
+        return make_score(np.asarray(ll) - self.transform.log_jacobian(b.offsets, b.lengths), b.lengths)
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """``num_sequences`` independent sequences of ``num_timesteps`` frames (NumPy arrays)."""
@@ -162,16 +168,13 @@ class GaussianHMM(MotionModel):
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
         """Posterior-mean imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy."""
-        if observed is None:
-            raise InvalidValueError("reconstruct needs an observed mask (T, D)")
-        single = isinstance(x, np.ndarray | jax.Array) and np.ndim(x) == 2
-        _, xb, mask, o, lengths, offsets = self._batch([x] if single else x, [observed] if single else observed)
-        theta = self._theta_batch(xb.shape[0])
-        out = np.asarray(_batch_impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
-                                       theta.means, xb, mask, o))
-        rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
-        if offsets is not None:
-            rec = _keep_observed(rec, [x] if single else x, [observed] if single else observed)
+        require_mask(observed)
+        xs, obs, single = as_lists(x, observed)
+        b = self._batch(xs, obs)
+        theta = self._theta_batch(b.x.shape[0])
+        out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, b.x,
+                     b.mask, b.observed)
+        rec = restore(out, b, self.transform, xs, obs)
         return rec[0] if single else rec
 
     def to_file(self) -> tuple[dict, dict]:

@@ -27,16 +27,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._random import as_key, host_rng
-from .._validate import check_hyper, check_observed, check_sample_args
+from .._validate import check_hyper, check_sample_args
 from ..errors import InvalidValueError, ShapeError
-from ..hmm.batch import check_sequences, prepare_batch, prepare_observed
-from ..hmm.inference import posteriors_kernel
+from ..hmm.batch import check_sequences
 from ..hmm.sample import sample_kernel
 from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
 from ..learn.map_em import map_em
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
-from .base import FitInfo, MotionModel, Samples, Score, _make_score, centre_on_observed, iteration_bar
+from ..transform import SequenceTransform
+from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
+from .batch import as_lists, impute, prepare, require_mask, restore
 
 __all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "sample_theta", "sample_sequences",
            "batch_log_likelihood"]
@@ -105,17 +106,6 @@ def sample_sequences(key, initial_probs, log_sigma, theta: SequenceParams, num_t
     return np.concatenate(states), np.concatenate(xs)
 
 
-@jax.jit
-def _batch_impute(initial_probs, log_sigma, a, mu, x, mask, observed):
-    """Posterior-mean imputation :math:`\\hat x_{td} = \\sum_q \\gamma_t(q) \\mu_{qd}` (method.md §5.3)."""
-
-    def one(an, mn, xn, maskn, on):
-        post = posteriors_kernel(HMMParams(initial_probs, an, mn, log_sigma), xn, maskn, on)
-        return jnp.where(on, xn, post.smoothed_probs @ mn)
-
-    return jax.vmap(one)(a, mu, x, mask, observed)
-
-
 def batch_log_likelihood(hyper: HHMMHyper, theta: SequenceParams, x, mask, observed) -> jax.Array:
     """``(N,)`` :math:`\\log P(X_n \\mid \\theta_n, \\hat\\theta)` at fixed :math:`\\theta_n`.
 
@@ -123,70 +113,6 @@ def batch_log_likelihood(hyper: HHMMHyper, theta: SequenceParams, x, mask, obser
     """
     centre = jnp.zeros(x.shape[-1], x.dtype)
     return map_em(hyper, theta, x, mask, observed, centre, 0.0, num_iters=0).log_likelihood
-
-
-# ---------------------------------------------------------------------------------------------
-# Shared helpers of the model classes
-# ---------------------------------------------------------------------------------------------
-
-def _clean_missing(x, observed, name: str):
-    """``x`` with non-finite values allowed (and zeroed) where ``observed`` is False."""
-    a = np.array(x, dtype=np.float64)
-    if a.ndim != 2:
-        raise ShapeError(f"{name} must be a 2-D array (num_timesteps, emission_dim), got shape {a.shape}")
-    if observed is None:
-        return a, None
-    check_observed("observed", observed, a.shape)
-    o = np.asarray(observed).astype(bool)
-    bad = o & ~np.isfinite(a)
-    if bad.any():
-        t = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise InvalidValueError(f"{name} has non-finite observed values, first at frame {t}")
-    return np.where(o, a, 0.0), o
-
-
-def _prepare(sequences, observed, emission_dim: int, dtype, centre: bool = False, scale_floor: float = 0.0):
-    """Validate and pad ``sequences`` (and per-sequence ``observed`` masks, default all True):
-    ``(seqs, x, mask, observed, lengths, offsets)``. With ``centre`` every sequence is first
-    transformed on its observed entries (:func:`~posehmm.models.base.centre_on_observed`) and
-    ``offsets`` holds the :class:`~posehmm.models.base.Offset` of each (else it is None)."""
-    if observed is None:
-        seqs = check_sequences(sequences, emission_dim=emission_dim)
-        obs = [np.ones(s.shape, bool) for s in seqs]
-    else:
-        if isinstance(sequences, np.ndarray | jax.Array) and np.ndim(sequences) == 2:
-            sequences, observed = [sequences], [observed]
-        sequences, observed = list(sequences), list(observed)
-        if len(sequences) != len(observed):
-            raise ShapeError(f"got {len(sequences)} sequences but {len(observed)} observed masks")
-        pairs = [_clean_missing(s, o, f"sequences[{n}]") for n, (s, o) in enumerate(zip(sequences, observed))]
-        seqs = check_sequences([p[0] for p in pairs], emission_dim=emission_dim)
-        obs = [p[1] for p in pairs]
-    offsets = None
-    if centre:
-        pairs = [centre_on_observed(s, o, scale_floor) for s, o in zip(seqs, obs)]
-        seqs, offsets = [p[0] for p in pairs], [p[1] for p in pairs]
-    x, mask, lengths = prepare_batch(seqs, dtype)
-    return seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths, offsets
-
-
-def _undo(x, offset):
-    """An imputation back in the data's coordinates (see :func:`~posehmm.models.base.centre_on_observed`)."""
-    return x if offset is None else x * offset.scale + offset.mean
-
-
-def _keep_observed(rec, xs, observed) -> list:
-    return [np.where(np.asarray(o, bool), np.asarray(x, np.float64), r) for r, x, o in zip(rec, xs, observed)]
-
-
-def _log_jacobian(offsets, lengths) -> np.ndarray:
-    """``(N,)`` :math:`T_n \\sum_d \\log s_{nd}`: the log-Jacobian of the rescaling (0 without offsets or
-    with centring only). The transform depends on the sequence itself, so a transformed model's score
-    is conditional on the sequence's own mean and scale: compare it only with models that use the
-    same transform."""
-    if offsets is None:
-        return np.zeros(len(lengths))
-    return np.array([int(t) * float(np.log(off.scale).sum()) for off, t in zip(offsets, lengths)])
 
 
 def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
@@ -304,7 +230,7 @@ class HHMM(MotionModel):
             progress: show a progress bar of the outer iterations on stderr.
         """
         if self.config.centre:
-            sequences = [centre_on_observed(s, None, self.config.scale_floor)[0] for s in check_sequences(sequences)]
+            sequences = [self.transform.forward(s)[0] for s in check_sequences(sequences)]
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
@@ -316,12 +242,16 @@ class HHMM(MotionModel):
 
     # -- using a fitted model ----------------------------------------------------------------------
 
+    @property
+    def transform(self) -> SequenceTransform:
+        """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
+        return SequenceTransform(self.config.centre, self.config.scale_floor)
+
     def _batch(self, sequences, observed=None):
-        """Validated, padded ``(seqs, x, mask, observed, lengths, offsets)``; ``observed`` is all True
-        when not given; centred on the observed entries when ``config.centre``."""
+        """A validated, padded :class:`~posehmm.models.batch.Batch`; ``observed`` is all True when not
+        given; transformed on the observed entries when ``config.centre``."""
         self._require_fitted()
-        return _prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.config.centre,
-                        self.config.scale_floor)
+        return prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.transform)
 
     def _theta_batch(self, n: int, theta: SequenceParams | None = None) -> SequenceParams:
         pm = self.prior_theta() if theta is None else theta
@@ -397,7 +327,7 @@ class HHMM(MotionModel):
             ll = self._adapt_batch(x, mask, o, None).log_likelihood
         else:
             ll = batch_log_likelihood(self.hyper, self._theta_batch(n), x, mask, o)
-        return _make_score(np.asarray(ll) - _log_jacobian(offsets, lengths), lengths)
+        return make_score(np.asarray(ll) - self.transform.log_jacobian(offsets, lengths), lengths)
 
     def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
         """Generate (method.md §1.3): :math:`\\theta_n \\sim P(\\theta\\mid\\hat\\alpha)` per sequence, then states, then frames.
@@ -425,16 +355,13 @@ class HHMM(MotionModel):
         Returns:
             ``(T, D)`` NumPy array (a list for list input): observed entries as given, missing ones imputed.
         """
-        if observed is None:
-            raise InvalidValueError("reconstruct needs an observed mask (T, D)")
-        single = isinstance(x, np.ndarray | jax.Array) and np.ndim(x) == 2
-        _, xb, mask, o, lengths, offsets = self._batch([x] if single else x, [observed] if single else observed)
-        theta = self._adapt_batch(xb, mask, o, None).theta if adapt else self._theta_batch(xb.shape[0])
-        out = np.asarray(_batch_impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
-                                       theta.means, xb, mask, o))
-        rec = [_undo(out[i, : int(t)], None if offsets is None else offsets[i]) for i, t in enumerate(lengths)]
-        if offsets is not None:                       # observed entries exactly as given, not x' s + m
-            rec = _keep_observed(rec, [x] if single else x, [observed] if single else observed)
+        require_mask(observed)
+        xs, obs, single = as_lists(x, observed)
+        b = self._batch(xs, obs)
+        theta = self._adapt_batch(b.x, b.mask, b.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
+        out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, b.x,
+                     b.mask, b.observed)
+        rec = restore(out, b, self.transform, xs, obs)   # observed entries exactly as given, not x' s + m
         return rec[0] if single else rec
 
     # -- files -------------------------------------------------------------------------------------
