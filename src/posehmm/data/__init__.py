@@ -1,4 +1,4 @@
-"""Motion-capture files, skeletons and forward kinematics (pure Python/NumPy; no JAX import).
+"""Motion-capture files, skeletons and forward kinematics (pure Python/NumPy/SciPy; no JAX import).
 
 Readers return one :class:`Motion` value; :func:`read_motion` picks the reader by file type.
 
@@ -10,13 +10,15 @@ Readers return one :class:`Motion` value; :func:`read_motion` picks the reader b
 """
 
 from .asf_amc import parse_amc, parse_asf, read_amc, read_asf
+from .body_parts import BODY_PARTS, body_part_channels
 from .bvh import parse_bvh, read_bvh
 from .expmap import parse_expmap, read_expmap
 from .io import detect_format, read_motion
 from .mhad import parse_mhad_markers, read_mhad_markers, read_mhad_skeleton
 from .motion import Motion
-from .skeleton import (BODY_PARTS, AsfBone, AsfSkeleton, BvhJoint, BvhSkeleton, Skeleton, body_part_channels,
-                       make_asf_skeleton, matrices_to_euler, rotation_matrices)
+from .kinematics import Skeleton
+from .rotations import matrices_to_euler, rotation_matrices
+from .skeleton import AsfBone, AsfSkeleton, BvhJoint, BvhSkeleton, make_asf_skeleton
 from .writers import asf_to_bvh, write_amc, write_asf, write_bvh
 
 __all__ = [

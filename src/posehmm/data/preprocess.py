@@ -23,6 +23,9 @@ The steps follow method.md §5.2 and the real-data pitfalls of §5.6, in this or
 in the original channel layout (dropped channels at their training mean; heading and horizontal
 translation at zero unless the removed heading track is passed back in). The fitted pipeline is
 plain JSON (:meth:`Pipeline.to_json`), stored with every model.
+
+Steps 1-4 are functions of arrays in :mod:`posehmm.data.stages`, the heading of step 2 is
+:mod:`posehmm.data.heading`; the names of both that users need are importable from here too.
 """
 
 from __future__ import annotations
@@ -36,8 +39,11 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InvalidValueError, ModelFileError, ShapeError
+from .body_parts import BODY_PARTS, channel_body_parts
+from .heading import euler_asf_to_matrix, has_asf_root, matrix_to_euler_asf, remove_heading, restore_heading
 from .motion import Motion
-from .skeleton import BODY_PARTS, body_part_channels
+from .stages import (centre_and_downsample, circular_centre, downsample_factor, euler_mask, is_euler_channel,
+                     is_rotation_channel, prepare_frames, resample)
 
 __all__ = [
     "PreprocessConfig",
@@ -53,137 +59,6 @@ __all__ = [
 
 FORMAT = "posehmm.preprocess"
 FORMAT_VERSION = 1
-
-_ROOT = ("root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz")
-
-
-def channel_body_parts(channel_names: Sequence[str]) -> dict[str, list[int]]:
-    """Map each body part of :data:`BODY_PARTS` to the indices of ``channel_names`` it contains.
-
-    Uses :func:`posehmm.data.skeleton.body_part_channels` (CMU bone names, BVH joint names);
-    channels that match no part (markers, unknown names) are in no group.
-    """
-    index = {n: i for i, n in enumerate(channel_names)}
-    groups = body_part_channels(list(channel_names))
-    return {p: [index[n] for n in groups.get(p, [])] for p in BODY_PARTS}
-
-
-def _is_rotation(name: str) -> bool:
-    return is_euler_channel(name) or name.lower().endswith(("_ex", "_ey", "_ez"))
-
-
-def is_euler_channel(name: str) -> bool:
-    """True for Euler-angle channels in degrees: ``*_rx``/``*_ry``/``*_rz`` or ``*rotation``."""
-    low = name.lower()
-    return low.endswith(("_rx", "_ry", "_rz")) or low.endswith("rotation")
-
-
-# ----------------------------------------------------------------------------------------------
-# Heading normalisation (ASF root convention: rotation R = Rz(rz) Ry(ry) Rx(rx), degrees, Y up,
-# the skeleton's rest pose faces +Z).
-
-
-def euler_asf_to_matrix(rx, ry, rz) -> np.ndarray:
-    """``(T, 3, 3)`` rotation matrices ``Rz(rz) @ Ry(ry) @ Rx(rx)`` from ``(T,)`` angles in degrees."""
-    a, b, c = (np.deg2rad(np.asarray(v, dtype=np.float64)) for v in (rx, ry, rz))
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    m = np.empty(a.shape + (3, 3))
-    m[..., 0, 0] = cc * cb
-    m[..., 0, 1] = cc * sb * sa - sc * ca
-    m[..., 0, 2] = cc * sb * ca + sc * sa
-    m[..., 1, 0] = sc * cb
-    m[..., 1, 1] = sc * sb * sa + cc * ca
-    m[..., 1, 2] = sc * sb * ca - cc * sa
-    m[..., 2, 0] = -sb
-    m[..., 2, 1] = cb * sa
-    m[..., 2, 2] = cb * ca
-    return m
-
-
-def matrix_to_euler_asf(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Inverse of :func:`euler_asf_to_matrix`: ``(rx, ry, rz)`` in degrees, ``ry`` in [-90, 90]."""
-    m = np.asarray(m, dtype=np.float64)
-    ry = np.arcsin(np.clip(-m[..., 2, 0], -1.0, 1.0))
-    rx = np.arctan2(m[..., 2, 1], m[..., 2, 2])
-    rz = np.arctan2(m[..., 1, 0], m[..., 0, 0])
-    return np.rad2deg(rx), np.rad2deg(ry), np.rad2deg(rz)
-
-
-def _yaw_matrix(yaw_deg: np.ndarray) -> np.ndarray:
-    y = np.deg2rad(yaw_deg)
-    m = np.zeros(y.shape + (3, 3))
-    m[..., 0, 0] = np.cos(y)
-    m[..., 0, 2] = np.sin(y)
-    m[..., 1, 1] = 1.0
-    m[..., 2, 0] = -np.sin(y)
-    m[..., 2, 2] = np.cos(y)
-    return m
-
-
-def _root_index(channel_names: Sequence[str]) -> list[int]:
-    names = list(channel_names)
-    missing = [n for n in _ROOT if n not in names]
-    if missing:
-        raise InvalidValueError(f"heading normalisation needs root channels {list(_ROOT)}; missing {missing}")
-    return [names.index(n) for n in _ROOT]
-
-
-def remove_heading(channels: np.ndarray, channel_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Remove root yaw and horizontal translation (ASF root convention).
-
-    The heading ``psi`` of a frame is the yaw of the rotated forward axis ``R e_z`` about the
-    vertical Y axis; the root rotation becomes ``Ry(-psi) R`` and ``root_tx``/``root_tz``
-    become 0.
-
-    Args:
-        channels: ``(T, C)`` channels with the six ``root_*`` channels among ``channel_names``.
-
-    Returns:
-        ``(normalised (T, C), heading (T, 3))`` where ``heading[:, 0]`` is ``psi`` in degrees
-        (unwrapped over time) and ``heading[:, 1:]`` are the removed ``root_tx``, ``root_tz``.
-    """
-    x = np.array(channels, dtype=np.float64)
-    itx, _, itz, irx, iry, irz = _root_index(channel_names)
-    r = euler_asf_to_matrix(x[:, irx], x[:, iry], x[:, irz])
-    fwd = r[:, :, 2]  # R e_z
-    yaw = np.rad2deg(np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 2])))
-    rel = np.einsum("tij,tjk->tik", _yaw_matrix(-yaw), r)
-    x[:, irx], x[:, iry], x[:, irz] = matrix_to_euler_asf(rel)
-    heading = np.stack([yaw, x[:, itx], x[:, itz]], axis=1)
-    x[:, itx] = 0.0
-    x[:, itz] = 0.0
-    return x, heading
-
-
-def restore_heading(channels: np.ndarray, channel_names: Sequence[str], heading: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`remove_heading`: ``(T, C)`` channels with yaw and ``root_tx/tz`` put back.
-
-    Of the two Euler solutions of each frame's root rotation, the one with the smaller pitch
-    and roll (``|rx| + |rz|``) is taken, then unwrapped over time.
-    """
-    x = np.array(channels, dtype=np.float64)
-    heading = np.asarray(heading, dtype=np.float64)
-    if heading.shape != (x.shape[0], 3):
-        raise ShapeError(f"heading must have shape (T, 3) = ({x.shape[0]}, 3), got {heading.shape}")
-    itx, _, itz, irx, iry, irz = _root_index(channel_names)
-    rel = euler_asf_to_matrix(x[:, irx], x[:, iry], x[:, irz])
-    r = np.einsum("tij,tjk->tik", _yaw_matrix(heading[:, 0]), rel)
-    angles = np.stack(matrix_to_euler_asf(r), axis=1)
-    # Both Euler branches give the same rotation: (rx, ry, rz) and (rx+180, 180-ry, rz+180).
-    # Take the one with the smaller pitch and roll (upright bodies), so a heading beyond ±90°
-    # lands in ry as in the original files.
-    other = np.stack([angles[:, 0] + 180.0, 180.0 - angles[:, 1], angles[:, 2] + 180.0], axis=1)
-    other = (other + 180.0) % 360.0 - 180.0
-    tilt = np.abs(angles[:, 0]) + np.abs(angles[:, 2])
-    tilt_other = np.abs(other[:, 0]) + np.abs(other[:, 2])
-    angles = np.where((tilt_other < tilt)[:, None], other, angles)
-    x[:, [irx, iry, irz]] = np.unwrap(angles, period=360.0, axis=0)
-    x[:, itx] = heading[:, 1]
-    x[:, itz] = heading[:, 2]
-    return x
-
-
-# ----------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -241,24 +116,6 @@ class PreprocessConfig:
             raise InvalidValueError(f"short must be 'resample' or 'drop', got {self.short!r}")
 
 
-def _downsample_factor(fps: float, target: float | None, source: str | None) -> int:
-    if target is None or fps <= target * (1 + 1e-9):
-        return 1
-    ratio = fps / target
-    k = int(round(ratio))
-    if abs(ratio - k) > 1e-6 * ratio:
-        raise InvalidValueError(f"{source or 'motion'}: cannot downsample {fps:g} fps to {target:g} fps by an "
-                                f"integer factor (ratio {ratio:.4g}); choose target_fps = {fps:g}/k")
-    return k
-
-
-def _resample(x: np.ndarray, length: int) -> np.ndarray:
-    """Linear resampling of ``(T, D)`` to ``(length, D)`` (end points kept)."""
-    t_old = np.linspace(0.0, 1.0, x.shape[0])
-    t_new = np.linspace(0.0, 1.0, length)
-    return np.stack([np.interp(t_new, t_old, x[:, d]) for d in range(x.shape[1])], axis=1)
-
-
 @dataclass
 class Pipeline:
     """A fitted preprocessing pipeline; build it with :meth:`fit`.
@@ -295,7 +152,7 @@ class Pipeline:
         self.kept = np.asarray(self.kept, dtype=np.int64)
         for name in ("mean", "scale", "fill", "std", "angle_center"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=np.float64))
-        self._euler = np.array([is_euler_channel(n) for n in self.channel_names], dtype=bool)
+        self._euler = euler_mask(self.channel_names)
 
     # ---- fitting -------------------------------------------------------------------------
 
@@ -328,24 +185,18 @@ class Pipeline:
         units = {m.meta.get("angle_unit", "deg") for m in motions}
         if len(units) > 1:
             raise InvalidValueError(f"Pipeline.fit: motions mix angle units {sorted(units)}")
-        heading = cfg.heading
-        if heading == "auto":
-            heading = all(n in names for n in _ROOT) and (
-                names.index("root_rx") < names.index("root_ry") < names.index("root_rz"))
-        k = _downsample_factor(fps, cfg.target_fps, motions[0].source)
-        nan = np.full(len(names), np.nan)
-        proto = cls(config=cfg, channel_names=names, source_fps=fps, frame_rate=fps / k, heading=bool(heading),
-                    kept=np.arange(0), mean=np.zeros(0), scale=np.zeros(0), fill=np.zeros(len(names)),
-                    std=np.zeros(len(names)), angle_center=nan)
+        heading = bool(has_asf_root(names) if cfg.heading == "auto" else cfg.heading)
+        k = downsample_factor(fps, cfg.target_fps, motions[0].source)
         # Pass 1: heading + unwrap, to find the circular centre of each Euler channel.
-        stages = [proto._stage1(m) for m in motions]
-        if cfg.unwrap and proto._euler.any():
-            rad = np.deg2rad(np.concatenate([s[0][:, proto._euler] for s in stages]))
-            proto.angle_center[proto._euler] = np.rad2deg(np.arctan2(np.sin(rad).mean(0), np.cos(rad).mean(0)))
-        pooled = np.concatenate([proto._stage2(s[0]) for s in stages])
+        frames = [prepare_frames(m, names, fps, heading=heading, unwrap=cfg.unwrap)[0] for m in motions]
+        centred = euler_mask(names) if cfg.unwrap else np.zeros(len(names), dtype=bool)
+        angle_center = np.full(len(names), np.nan)
+        if centred.any():
+            angle_center[centred] = circular_centre(np.concatenate([x[:, centred] for x in frames]))
+        pooled = np.concatenate([centre_and_downsample(x, centred, angle_center, k) for x in frames])
         fill = pooled.mean(axis=0)
         std = pooled.std(axis=0)
-        unit = np.where(np.array([_is_rotation(n) for n in names]) &
+        unit = np.where(np.array([is_rotation_channel(n) for n in names]) &
                         (motions[0].meta.get("angle_unit", "deg") == "rad"), np.pi / 180.0, 1.0)
         dropped = std <= cfg.drop_std * unit
         for i, n in enumerate(names):
@@ -355,56 +206,21 @@ class Pipeline:
         if kept.size == 0:
             raise InvalidValueError(f"Pipeline.fit: every channel was dropped (all training stds <= drop_std="
                                     f"{cfg.drop_std} or named in drop={list(cfg.drop)})")
-        proto.kept = kept
-        proto.mean = fill[kept]
-        proto.scale = np.maximum(std[kept], cfg.std_floor * unit[kept])
-        proto.fill = fill
-        proto.std = std
-        proto.num_training_frames = int(pooled.shape[0])
-        return proto
+        return cls(config=cfg, channel_names=names, source_fps=fps, frame_rate=fps / k, heading=heading, kept=kept,
+                   mean=fill[kept], scale=np.maximum(std[kept], cfg.std_floor * unit[kept]), fill=fill, std=std,
+                   angle_center=angle_center, num_training_frames=int(pooled.shape[0]))
 
     # ---- forward -------------------------------------------------------------------------
 
-    def _reorder(self, motion: Motion) -> np.ndarray:
-        names = tuple(motion.channel_names)
-        x = motion.channels
-        if names != self.channel_names:
-            missing = [n for n in self.channel_names if n not in names]
-            if missing:
-                raise ShapeError(f"{motion.source or 'motion'}: channels {missing[:8]}"
-                                 f"{' ...' if len(missing) > 8 else ''} of the pipeline are missing "
-                                 f"({len(missing)} of {len(self.channel_names)})")
-            x = x[:, [names.index(n) for n in self.channel_names]]
-        if abs(float(motion.frame_rate) - self.source_fps) > 1e-9 * self.source_fps:
-            raise InvalidValueError(f"{motion.source or 'motion'}: frame rate {motion.frame_rate:g} fps, the "
-                                    f"pipeline was fitted at {self.source_fps:g} fps")
-        if x.shape[0] == 0:
-            raise InvalidValueError(f"{motion.source or 'motion'}: motion has no frames")
-        if not np.all(np.isfinite(x)):
-            bad = np.argwhere(~np.isfinite(x))[0]
-            raise InvalidValueError(f"{motion.source or 'motion'}: non-finite value at frame {bad[0]}, channel "
-                                    f"{self.channel_names[bad[1]]!r}")
-        return np.array(x, dtype=np.float64)
-
     def _stage1(self, motion: Motion) -> tuple[np.ndarray, np.ndarray | None]:
         """Reorder, heading, unwrap (full rate)."""
-        x = self._reorder(motion)
-        heading = None
-        if self.heading:
-            x, heading = remove_heading(x, self.channel_names)
-        if self.config.unwrap and self._euler.any():
-            x[:, self._euler] = np.unwrap(x[:, self._euler], period=360.0, axis=0)
-        return x, heading
+        return prepare_frames(motion, self.channel_names, self.source_fps, heading=self.heading,
+                              unwrap=self.config.unwrap)
 
     def _stage2(self, x: np.ndarray) -> np.ndarray:
         """Shift Euler channels towards their training centre, then downsample."""
-        if self.config.unwrap and self._euler.any():
-            e = self._euler
-            shift = 360.0 * np.round((x[:, e].mean(axis=0) - self.angle_center[e]) / 360.0)
-            x = x.copy()
-            x[:, e] -= shift
-        k = int(round(self.source_fps / self.frame_rate))
-        return x[::k]
+        mask = self._euler if self.config.unwrap else np.zeros_like(self._euler)
+        return centre_and_downsample(x, mask, self.angle_center, int(round(self.source_fps / self.frame_rate)))
 
     def prepare(self, motion: Motion) -> tuple[Motion, np.ndarray | None]:
         """Steps 1–4 (reorder, heading, unwrap, downsample), in channel units.
@@ -438,7 +254,7 @@ class Pipeline:
         if z.shape[0] < w:
             if self.config.short == "drop" or z.shape[0] < 2:
                 return []
-            return [_resample(z, w)]
+            return [resample(z, w)]
         s = self.config.stride or w
         return [z[i:i + w] for i in range(0, z.shape[0] - w + 1, s)]
 

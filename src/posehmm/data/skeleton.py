@@ -1,4 +1,4 @@
-"""Skeletons (ASF and BVH) and vectorised forward kinematics (pure NumPy).
+"""Skeletons (ASF and BVH): their definitions and the kinematic conventions (pure NumPy).
 
 A skeleton knows its joints (``joint_names``, ``parents`` with -1 for the root, in an order
 where every parent comes before its children), the channels that drive it
@@ -25,19 +25,26 @@ Conventions (documented once here, used by readers, writers and FK):
 
 Angles are degrees unless a skeleton or motion says radians. Lengths are file units (CMU ASF:
 multiply by ``0.0254 / 0.45`` for metres).
+
+The pieces live in sibling modules and are importable from here too: the :class:`Skeleton` base
+class and its forward kinematics in :mod:`posehmm.data.kinematics`, the Euler-angle rotations
+(:func:`rotation_matrices`, :func:`matrices_to_euler`; SciPy's ``Rotation``) in
+:mod:`posehmm.data.rotations`, and :func:`body_part_channels` / :data:`BODY_PARTS` in
+:mod:`posehmm.data.body_parts`.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import InvalidValueError, ShapeError
-from .motion import Motion
+from ..errors import InvalidValueError
+from .body_parts import BODY_PARTS, body_part_channels
+from .kinematics import JointPlan, Skeleton
+from .rotations import axis_frame, matrices_to_euler, rotation_matrices
 
 __all__ = [
     "Skeleton",
@@ -54,251 +61,6 @@ __all__ = [
 
 ROTATION_DOFS = ("rx", "ry", "rz")
 TRANSLATION_DOFS = ("tx", "ty", "tz")
-_AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
-
-
-# --------------------------------------------------------------------------- rotations
-
-
-def _elementary(axis: str, theta: np.ndarray) -> np.ndarray:
-    """Rotation matrices about one coordinate axis, ``(...,) radians -> (..., 3, 3)``."""
-    c, s = np.cos(theta), np.sin(theta)
-    one, zero = np.ones_like(theta), np.zeros_like(theta)
-    if axis == "x":
-        rows = (one, zero, zero, zero, c, -s, zero, s, c)
-    elif axis == "y":
-        rows = (c, zero, s, zero, one, zero, -s, zero, c)
-    else:
-        rows = (c, -s, zero, s, c, zero, zero, zero, one)
-    return np.stack(rows, axis=-1).reshape(theta.shape + (3, 3))
-
-
-def rotation_matrices(angles, axes: str, *, degrees: bool = True) -> np.ndarray:
-    """Product of rotations about the listed axes, left to right.
-
-    ``rotation_matrices(a, "zxy")`` is ``Rz(a[..., 0]) @ Rx(a[..., 1]) @ Ry(a[..., 2])``: read as
-    intrinsic (moving-axis) rotations in BVH order, or as fixed-axis rotations with the *last*
-    letter applied first (ASF ``XYZ`` about fixed axes is ``rotation_matrices(a[..., ::-1], "zyx")``).
-
-    Args:
-        angles: ``(..., len(axes))`` angles.
-        axes: letters from ``xyz`` (any case), one per angle column.
-        degrees: angles in degrees (default) or radians.
-
-    Returns:
-        ``(..., 3, 3)`` float64 rotation matrices.
-    """
-    a = np.asarray(angles, dtype=np.float64)
-    axes = axes.lower()
-    if a.shape[-1:] != (len(axes),) or any(ch not in _AXIS_INDEX for ch in axes):
-        raise ShapeError(f"angles must have last axis {len(axes)} for axes {axes!r}, got shape {a.shape}")
-    if degrees:
-        a = np.deg2rad(a)
-    out = np.broadcast_to(np.eye(3), a.shape[:-1] + (3, 3))
-    for k, ch in enumerate(axes):
-        out = out @ _elementary(ch, a[..., k])
-    return np.array(out)
-
-
-def matrices_to_euler(r, axes: str, *, degrees: bool = True) -> np.ndarray:
-    """Inverse of :func:`rotation_matrices` for three distinct axes (Tait-Bryan angles).
-
-    Returns ``(..., 3)`` angles ``a`` with ``rotation_matrices(a, axes) == r``; the middle angle lies
-    in ``[-90, 90]`` degrees. At gimbal lock (middle angle +-90) the first angle absorbs the
-    combined rotation and the last is 0.
-    """
-    r = np.asarray(r, dtype=np.float64)
-    axes = axes.lower()
-    if len(axes) != 3 or sorted(axes) != ["x", "y", "z"]:
-        raise InvalidValueError(f"axes must be a permutation of 'xyz', got {axes!r}")
-    i, j, k = (_AXIS_INDEX[ch] for ch in axes)
-    # Sign of the permutation: +1 for cyclic orders (xyz, yzx, zxy).
-    sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    # For R = R_i(a) R_j(b) R_k(c): R[i, k] = sign * sin(b), R[j, k] = -sign * sin(a) cos(b),
-    # R[k, k] = cos(a) cos(b), R[i, j] = -sign * cos(b) sin(c), R[i, i] = cos(b) cos(c).
-    sb = np.clip(sign * r[..., i, k], -1.0, 1.0)
-    b = np.arcsin(sb)
-    cb = np.sqrt(np.maximum(0.0, 1.0 - sb * sb))
-    locked = cb < 1e-9
-    a = np.arctan2(-sign * r[..., j, k], r[..., k, k])
-    c = np.arctan2(-sign * r[..., i, j], r[..., i, i])
-    if np.any(locked):
-        # b = +-90: only a +- c is defined; put it all in a (c = 0): R[k, j] = ..., R[j, j] = cos(a +- c).
-        a_locked = np.arctan2(sign * r[..., k, j], r[..., j, j])
-        a = np.where(locked, a_locked, a)
-        c = np.where(locked, 0.0, c)
-    out = np.stack([a, b, c], axis=-1)
-    return np.rad2deg(out) if degrees else out
-
-
-# --------------------------------------------------------------------------- base class
-
-
-@dataclass(frozen=True)
-class _JointPlan:
-    """Precomputed kinematics of one joint (internal).
-
-    FK carries per joint a frame ``H`` (world rotation times the joint's axis frame ``C``):
-    ``H_j = H_parent @ pre_j @ R_1 @ R_2 ...`` with the elementary rotations applied as cheap
-    column updates; the position is ``p_j = p_parent + F @ vec_j`` with ``F = H_j`` (ASF) or
-    ``H_parent`` (BVH).
-    """
-
-    parent: int
-    offset: np.ndarray  # (3,) rest vector parent -> joint in world axes
-    pre: np.ndarray | None  # (3, 3) constant factor, None for identity
-    rot_axes: str  # axis letters in matrix-product order
-    rot_names: tuple[str, ...]  # channel names, same order as rot_axes
-    vec: np.ndarray  # (3,) offset in the frame F
-    trans_names: tuple[str | None, str | None, str | None]
-    offset_in_own_frame: bool  # ASF: True (bone vector rotates with the bone); BVH: False
-
-
-_COLUMNS = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}
-
-
-def _right_rotate(cols: np.ndarray, axis: str, c: np.ndarray, s: np.ndarray) -> None:
-    """In place ``H <- H @ R_axis(theta)``.
-
-    ``cols`` holds the columns of ``H``: ``cols[j, i, t] = H_t[i, j]`` (shape ``(3, 3, T)``, so every
-    update below is a contiguous ``(3, T)`` operation); ``c, s`` are ``cos, sin`` of shape ``(T,)``.
-    """
-    u, v = _COLUMNS[axis]
-    hu = cols[u].copy()
-    cols[u] = hu * c + cols[v] * s
-    cols[v] = cols[v] * c - hu * s
-
-
-_EYE = np.eye(3)
-
-
-def _near_identity(m: np.ndarray) -> bool:
-    return float(np.max(np.abs(m - _EYE))) <= 1e-14
-
-
-class Skeleton:
-    """Common interface of :class:`AsfSkeleton` and :class:`BvhSkeleton`.
-
-    Attributes (set by subclasses):
-        joint_names: ``J`` joint names, parents before children.
-        parents: ``(J,)`` int parent index per joint, -1 for the root.
-        channel_names: the channels that drive the skeleton, ``"<joint>_<dof>"``.
-        offsets: ``(J, 3)`` rest-pose vector from each joint's parent to the joint (zero for the root).
-    """
-
-    kind: str = "skeleton"
-    _plan: tuple[_JointPlan, ...]
-    _joint_names: tuple[str, ...]
-
-    @property
-    def joint_names(self) -> tuple[str, ...]:
-        return self._joint_names
-
-    @property
-    def parents(self) -> np.ndarray:
-        return np.array([p.parent for p in self._plan], dtype=np.int64)
-
-    @property
-    def num_joints(self) -> int:
-        return len(self._plan)
-
-    @property
-    def channel_names(self) -> tuple[str, ...]:
-        return self._channel_names
-
-    @property
-    def offsets(self) -> np.ndarray:
-        return np.stack([p.offset for p in self._plan])
-
-    @property
-    def angle_unit(self) -> str:
-        return "deg"
-
-    def rest_positions(self) -> np.ndarray:
-        """``(J, 3)`` joint positions with every channel zero."""
-        zeros = np.zeros((1, len(self.channel_names)))
-        return self.forward_kinematics(zeros, self.channel_names)[0]
-
-    def bone_lengths(self) -> np.ndarray:
-        """``(J,)`` rest distance of each joint from its parent (0 for the root)."""
-        return np.linalg.norm(self.offsets, axis=1)
-
-    def forward_kinematics(self, channels, channel_names: Sequence[str] | None = None, *,
-                           degrees: bool | None = None, fill_missing: bool = False) -> np.ndarray:
-        """World positions of every joint for every frame.
-
-        Args:
-            channels: ``(T, C)`` channel values, or a :class:`~posehmm.data.motion.Motion` (then its
-                channel names and ``meta["angle_unit"]`` are used).
-            channel_names: the ``C`` column names; default ``self.channel_names``. Extra columns
-                (e.g. channels this skeleton does not have) are ignored.
-            degrees: angles in degrees; default from the skeleton / motion (degrees unless radians
-                are declared).
-            fill_missing: treat channels the skeleton needs but ``channel_names`` lacks as 0 instead
-                of raising.
-
-        Returns:
-            ``(T, J, 3)`` float64 positions in file length units.
-        """
-        if isinstance(channels, Motion):
-            if degrees is None:
-                degrees = channels.meta.get("angle_unit", self.angle_unit) != "rad"
-            channel_names = channels.channel_names if channel_names is None else channel_names
-            channels = channels.channels
-        if degrees is None:
-            degrees = self.angle_unit != "rad"
-        x = np.asarray(channels, dtype=np.float64)
-        names = tuple(self.channel_names if channel_names is None else channel_names)
-        if x.ndim != 2 or x.shape[1] != len(names):
-            raise ShapeError(f"channels must have shape (T, {len(names)}) to match channel_names, got {x.shape}")
-        col = {n: i for i, n in enumerate(names)}
-        missing = [n for n in self.channel_names if n not in col]
-        if missing and not fill_missing:
-            raise InvalidValueError(f"forward kinematics needs channels missing from the input: "
-                                    f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
-        t = x.shape[0]
-        zeros = np.zeros(t)
-        scale = math.pi / 180.0 if degrees else 1.0
-
-        def column(name):
-            i = col.get(name)
-            return zeros if i is None else x[:, i]
-
-        # cos/sin of every rotation channel at once, as contiguous (R, T) rows.
-        rot_names = [n for p in self._plan for n in p.rot_names]
-        rot_row = {n: r for r, n in enumerate(rot_names)}
-        angles = np.zeros((len(rot_names), t))
-        for r, n in enumerate(rot_names):
-            if n in col:
-                angles[r] = x[:, col[n]]
-        angles *= scale
-        cos, sin = np.cos(angles), np.sin(angles)
-        num = len(self._plan)
-        pos = np.empty((num, 3, t))  # component-major while computing
-        frames: list[np.ndarray | None] = [None] * num  # columns of H per joint, (3, 3, T); None = identity
-        for j, p in enumerate(self._plan):
-            h_parent = frames[p.parent] if p.parent >= 0 else None
-            if p.pre is not None:
-                # (H @ A) columns: new_col_k = sum_j A[j, k] col_j.
-                h = np.repeat(p.pre.T[:, :, None], t, axis=2) if h_parent is None else \
-                    (p.pre.T @ h_parent.reshape(3, 3 * t)).reshape(3, 3, t)
-            elif p.rot_axes:
-                h = np.repeat(np.eye(3)[:, :, None], t, axis=2) if h_parent is None else h_parent.copy()
-            else:
-                h = h_parent
-            for ch, name in zip(p.rot_axes, p.rot_names):
-                r = rot_row[name]
-                _right_rotate(h, ch, cos[r], sin[r])
-            frames[j] = h
-            frame = h if p.offset_in_own_frame else h_parent
-            if all(n is None for n in p.trans_names):
-                moved = p.vec[:, None] if frame is None else (p.vec @ frame.reshape(3, 3 * t)).reshape(3, t)
-            else:
-                vec = p.vec[:, None] + np.stack([column(n) if n else zeros for n in p.trans_names])
-                moved = vec if frame is None else np.einsum("jit,jt->it", frame, vec)
-            pos[j] = moved if p.parent < 0 else pos[p.parent] + moved
-        pos = np.ascontiguousarray(pos.transpose(2, 0, 1))
-        return pos
 
 
 # --------------------------------------------------------------------------- ASF
@@ -363,23 +125,6 @@ class AsfBone:
         if limits and len(limits) != len(dofs):
             raise InvalidValueError(f"bone {self.name} has {len(dofs)} dofs but {len(limits)} limits")
         object.__setattr__(self, "limits", limits)
-
-
-def _axis_frame(angles: tuple[float, float, float], order: str, degrees: bool) -> np.ndarray:
-    """``C`` for axis angles ``(ax, ay, az)`` applied about fixed axes in ``order`` (first first)."""
-    out = np.eye(3)
-    for ch in order:  # each later fixed-axis rotation multiplies from the left
-        theta = angles["XYZ".index(ch)]
-        theta = math.radians(theta) if degrees else theta
-        c, s = math.cos(theta), math.sin(theta)
-        if ch == "X":
-            r = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-        elif ch == "Y":
-            r = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-        else:
-            r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        out = r @ out
-    return out
 
 
 @dataclass(frozen=True)
@@ -461,17 +206,17 @@ class AsfSkeleton(Skeleton):
             raise InvalidValueError(f"bones not connected to the root by the hierarchy: {', '.join(unreachable)}")
         degrees = angle == "deg"
         index = {n: i for i, n in enumerate(order)}
-        axis_frame = {"root": _axis_frame(self.root_orientation, self.root_axis_order, degrees)}
+        frame = {"root": axis_frame(self.root_orientation, self.root_axis_order, degrees=degrees)}
         for b in bones:
-            axis_frame[b.name] = _axis_frame(b.axis, b.axis_order, degrees)
+            frame[b.name] = axis_frame(b.axis, b.axis_order, degrees=degrees)
         plan = []
         for n in order:
-            c = axis_frame[n]
+            c = frame[n]
             if n == "root":
                 # H_root = C_root @ M_root; the root sits at position + t (no rotation of its offset).
                 seq = [d for d in ro if d in ROTATION_DOFS][::-1]
                 trans = tuple(f"root_{d}" if d in ro else None for d in TRANSLATION_DOFS)
-                plan.append(_JointPlan(-1, np.array(self.root_position), None if _near_identity(c) else c,
+                plan.append(JointPlan(-1, np.array(self.root_position), c,
                                        "".join(d[1] for d in seq), tuple(f"root_{d}" for d in seq),
                                        np.array(self.root_position), trans, False))
                 continue
@@ -481,9 +226,9 @@ class AsfSkeleton(Skeleton):
             # Fixed-axis order: the first dof is applied first, so it is the rightmost factor.
             seq = [d for d in b.dofs if d in ROTATION_DOFS][::-1]
             # H_b = G_b C_b = H_parent C_parent^T C_b M_b; bone end = p_parent + H_b (C_b^T v_b).
-            pre = axis_frame[parent_of[n]].T @ c
+            pre = frame[parent_of[n]].T @ c
             v = np.array(b.direction) * b.length
-            plan.append(_JointPlan(index[parent_of[n]], v, None if _near_identity(pre) else pre,
+            plan.append(JointPlan(index[parent_of[n]], v, pre,
                                    "".join(d[1] for d in seq), tuple(f"{n}_{d}" for d in seq), c.T @ v,
                                    (None, None, None), True))
         object.__setattr__(self, "_plan", tuple(plan))
@@ -618,87 +363,8 @@ class BvhSkeleton(Skeleton):
                 raise InvalidValueError(f"joint {jt.name!r} has an End Site as parent")
             rot = [d for d in jt.dofs if d in ROTATION_DOFS]
             trans = tuple(f"{jt.name}_{d}" if d in jt.dofs else None for d in TRANSLATION_DOFS)
-            plan.append(_JointPlan(jt.parent, np.array(jt.offset), None, "".join(d[1] for d in rot),
+            plan.append(JointPlan(jt.parent, np.array(jt.offset), None, "".join(d[1] for d in rot),
                                    tuple(f"{jt.name}_{d}" for d in rot), np.array(jt.offset), trans, False))
         object.__setattr__(self, "_plan", tuple(plan))
         object.__setattr__(self, "_joint_names", tuple(jt.name for jt in joints))
         object.__setattr__(self, "_channel_names", tuple(f"{jt.name}_{d}" for jt in joints for d in jt.dofs))
-
-
-# --------------------------------------------------------------------------- body parts
-
-BODY_PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
-
-_CMU_PARTS = {
-    **{b: "left_leg" for b in ("lhipjoint", "lfemur", "ltibia", "lfoot", "ltoes")},
-    **{b: "right_leg" for b in ("rhipjoint", "rfemur", "rtibia", "rfoot", "rtoes")},
-    **{b: "left_arm" for b in ("lclavicle", "lhumerus", "lradius", "lwrist", "lhand", "lfingers", "lthumb")},
-    **{b: "right_arm" for b in ("rclavicle", "rhumerus", "rradius", "rwrist", "rhand", "rfingers", "rthumb")},
-    **{b: "torso" for b in ("root", "lowerback", "upperback", "thorax")},
-    **{b: "head" for b in ("lowerneck", "upperneck", "head")},
-}
-_LEG_WORDS = ("upleg", "leg", "thigh", "knee", "shin", "calf", "foot", "toe", "ankle", "hip", "femur", "tibia")
-_ARM_WORDS = ("shoulder", "shldr", "clavicle", "collar", "arm", "humerus", "elbow", "radius", "wrist", "hand",
-              "finger", "thumb", "index", "middle", "ring", "pinky", "palm")
-_HEAD_WORDS = ("neck", "head", "jaw", "eye", "nose", "skull")
-_TORSO_WORDS = ("hips", "hip", "pelvis", "root", "spine", "chest", "back", "abdomen", "waist", "torso", "thorax")
-_SIDE = re.compile(r"^(?:([Ll]eft|[Rr]ight|LEFT|RIGHT)[_\-.: ]?|([LlRr])[_\-.:]|([LlRr])(?=[A-Z]))(.*)$")
-_SUFFIX = re.compile(r"^(.*?)(?:[_\-.: ](left|right|[lr]))$", re.IGNORECASE)
-
-
-def _classify_joint(joint: str) -> str | None:
-    """Body part of a joint name (CMU bone names exactly, other names by keywords)."""
-    if joint in _CMU_PARTS:
-        return _CMU_PARTS[joint]
-    base = joint.rsplit(":", 1)[-1]  # drop namespaces like "mixamorig:"
-    if base.endswith("_end"):
-        base = base[:-4]
-    side, rest = None, base
-    m = _SIDE.match(base)
-    if m and (m.group(1) or m.group(2) or m.group(3)):
-        side = (m.group(1) or m.group(2) or m.group(3))[0].lower()
-        rest = m.group(4)
-    else:
-        m = _SUFFIX.match(base)
-        if m:
-            side, rest = m.group(2)[0].lower(), m.group(1)
-        elif base[:1] in "lr" and any(base[1:].lower().startswith(w) for w in _LEG_WORDS + _ARM_WORDS):
-            side, rest = base[0], base[1:]  # CMU-like lowercase: lfemur, rhand
-    low = rest.lower()
-    if side:
-        limb = "leg" if any(w in low for w in _LEG_WORDS) else "arm" if any(w in low for w in _ARM_WORDS) else None
-        if limb:
-            return f"{'left' if side == 'l' else 'right'}_{limb}"
-    if any(w in low for w in _HEAD_WORDS):
-        return "head"
-    if any(w in low for w in _TORSO_WORDS):
-        return "torso"
-    return None
-
-
-def body_part_channels(skeleton_or_channel_names) -> dict[str, list[str]]:
-    """Group channels by body part.
-
-    Args:
-        skeleton_or_channel_names: a :class:`Skeleton`, a :class:`~posehmm.data.motion.Motion` or a
-            sequence of ``"<joint>_<dof>"`` channel names.
-
-    Returns:
-        ``{part: [channel names]}`` for every part in :data:`BODY_PARTS` (lists may be empty), in the
-        input channel order, plus ``"other"`` only when some channel matches no part.
-    """
-    obj = skeleton_or_channel_names
-    if isinstance(obj, Motion):
-        names = obj.channel_names
-    elif isinstance(obj, Skeleton):
-        names = obj.channel_names
-    elif isinstance(obj, str):
-        raise InvalidValueError("body_part_channels needs a skeleton, a motion or a list of channel names, got a string")
-    else:
-        names = tuple(obj)
-    out: dict[str, list[str]] = {p: [] for p in BODY_PARTS}
-    for n in names:
-        joint = n.rsplit("_", 1)[0] if "_" in n else n
-        part = _classify_joint(joint)
-        out.setdefault(part or "other", []).append(n)
-    return out

@@ -15,8 +15,8 @@ import numpy as np
 from .._files import atomic_write_text
 from ..errors import InvalidValueError
 from .motion import Motion
-from .skeleton import (DOF_TO_BVH_CHANNEL, AsfSkeleton, BvhJoint, BvhSkeleton, matrices_to_euler, rotation_matrices,
-                       _axis_frame)
+from .rotations import axis_frame, matrices_to_euler, rotation_matrices
+from .skeleton import DOF_TO_BVH_CHANNEL, AsfSkeleton, BvhJoint, BvhSkeleton
 
 __all__ = ["write_asf", "write_amc", "write_bvh", "asf_to_bvh", "format_asf", "format_amc", "format_bvh"]
 
@@ -178,10 +178,10 @@ def asf_to_bvh(motion: Motion, skeleton: AsfSkeleton | None = None, *, rotation_
     for j, p in enumerate(parents):
         if p >= 0:
             children[int(p)].append(j)
-    axis = {"root": _axis_frame(skeleton.root_orientation, skeleton.root_axis_order, unit_deg)}
+    axis = {"root": axis_frame(skeleton.root_orientation, skeleton.root_axis_order, degrees=unit_deg)}
     vectors = {"root": np.zeros(3)}
     for b in skeleton.bones:
-        axis[b.name] = _axis_frame(b.axis, b.axis_order, unit_deg)
+        axis[b.name] = axis_frame(b.axis, b.axis_order, degrees=unit_deg)
         vectors[b.name] = np.array(b.direction) * b.length
 
     def local_rotation(seg: str) -> np.ndarray:

@@ -3,6 +3,7 @@
 * :mod:`~posehmm.metrics.reconstruction`: missing-body-part PCC and MSE.
 * :mod:`~posehmm.metrics.synthesis`: average largest SSIM, RBF MMD, diversity.
 * :mod:`~posehmm.metrics.likelihood`: per-frame test log-likelihood.
+* :mod:`~posehmm.metrics.checks`: the input checks the three share.
 
 NumPy/SciPy only: importing this package loads neither JAX nor scikit-image.
 """

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
-from .reconstruction import _check_finite
+from .checks import check_finite
 
 __all__ = ["per_sequence_log_likelihood", "per_frame_log_likelihood", "log_likelihood_summary"]
 
@@ -34,7 +34,7 @@ def _inputs(total_log_likelihoods, lengths, num_channels) -> tuple[np.ndarray, n
         raise ShapeError(f"total_log_likelihoods must be a non-empty 1-D array (N,), got shape {ll.shape}")
     if lens.shape != ll.shape:
         raise ShapeError(f"lengths must have the shape of total_log_likelihoods {ll.shape}, got {lens.shape}")
-    _check_finite("total_log_likelihoods", ll)
+    check_finite("total_log_likelihoods", ll)
     if not np.issubdtype(lens.dtype, np.integer):
         whole = np.issubdtype(lens.dtype, np.floating) and np.all(np.isfinite(lens)) and np.all(lens == np.round(lens))
         if not whole:

@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
+from .checks import as_float_array, check_finite
 
 __all__ = ["hide_mask", "pcc_per_channel", "reconstruction_scores"]
 
@@ -41,30 +42,7 @@ __all__ = ["hide_mask", "pcc_per_channel", "reconstruction_scores"]
 _CONSTANT_RTOL = 1e-10
 
 
-# --------------------------------------------------------------------------- checks (shared with
-# the sibling metric modules)
-
-
-def _as_float_array(name: str, a, ndim: int) -> np.ndarray:
-    """``a`` as a float64 array of rank ``ndim`` with no zero-length axis."""
-    try:
-        arr = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidValueError(f"{name} must be a numeric array; {exc}") from None
-    if arr.ndim != ndim:
-        raise ShapeError(f"{name} must be a {ndim}-D array, got shape {arr.shape}")
-    if 0 in arr.shape:
-        raise InvalidValueError(f"{name} is empty (shape {arr.shape}); expected at least one element per axis")
-    return arr
-
-
-def _check_finite(name: str, a: np.ndarray, where: np.ndarray | None = None) -> None:
-    bad = ~np.isfinite(a) if where is None else (~np.isfinite(a) & where)
-    if np.any(bad):
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        scope = "" if where is None else " on hidden entries"
-        raise InvalidValueError(
-            f"{name} has {int(bad.sum())} non-finite value(s) (NaN or inf){scope}, first at index {first}")
+# --------------------------------------------------------------------------- checks
 
 
 def _as_bool_array(name: str, a, shape: tuple[int, ...]) -> np.ndarray:
@@ -126,15 +104,15 @@ def hide_mask(num_frames: int, num_channels: int, channel_idx: Sequence[int],
 
 
 def _check_triplet(true, pred, hidden, prefix: str = "") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    t = _as_float_array(f"{prefix}true", true, 2)
-    p = _as_float_array(f"{prefix}pred", pred, 2)
+    t = as_float_array(f"{prefix}true", true, 2)
+    p = as_float_array(f"{prefix}pred", pred, 2)
     if p.shape != t.shape:
         raise ShapeError(f"{prefix}pred must have the shape of {prefix}true {t.shape}, got {p.shape}")
     h = _as_bool_array(f"{prefix}hidden", hidden, t.shape)
     if not h.any():
         raise InvalidValueError(f"{prefix}hidden hides no entry; nothing to score")
-    _check_finite(f"{prefix}true", t, h)
-    _check_finite(f"{prefix}pred", p, h)
+    check_finite(f"{prefix}true", t, h)
+    check_finite(f"{prefix}pred", p, h)
     return t, p, h
 
 

@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
-from .reconstruction import _as_float_array, _check_finite
+from .checks import as_float_array, check_finite
 
 __all__ = [
     "largest_ssim",
@@ -70,8 +70,8 @@ def _sequences(name: str, seqs, layout: Layout, min_count: int = 1) -> list[np.n
         raise InvalidValueError(f"{name} must hold at least {min_count} sequence(s), got {len(items)}")
     out = []
     for i, s in enumerate(items):
-        a = _as_float_array(f"{name}[{i}]", s, 2)
-        _check_finite(f"{name}[{i}]", a)
+        a = as_float_array(f"{name}[{i}]", s, 2)
+        check_finite(f"{name}[{i}]", a)
         out.append(a if layout == "TD" else a.T)
     dims = {a.shape[1] for a in out}
     if len(dims) > 1:
@@ -289,8 +289,8 @@ def ssim_training(reference, data_range: float | None = None, *, layout: Layout 
 
 
 def _points(name: str, a) -> np.ndarray:
-    arr = _as_float_array(name, a, 2)
-    _check_finite(name, arr)
+    arr = as_float_array(name, a, 2)
+    check_finite(name, arr)
     if arr.shape[0] < 2:
         raise InvalidValueError(f"{name} needs at least 2 points for the unbiased MMD, got {arr.shape[0]}")
     return arr
@@ -304,7 +304,7 @@ def median_bandwidth(a, b) -> float:
     """
     from scipy.spatial.distance import pdist  # lazy: keeps `import posehmm.metrics` light
 
-    x, y = _as_float_array("a", a, 2), _as_float_array("b", b, 2)
+    x, y = as_float_array("a", a, 2), as_float_array("b", b, 2)
     if x.shape[1] != y.shape[1]:
         raise ShapeError(f"b has {y.shape[1]} features but a has {x.shape[1]}")
     pooled = np.concatenate([x, y])
