@@ -57,6 +57,7 @@ def main(argv=None) -> int:
 
     from posehmm.data.preprocess import Pipeline, PreprocessConfig
     from posehmm.datasets import load_cmu
+    from posehmm.hmm.batch import pad_batch
     from posehmm.learn import adversarial as adv
     from posehmm.learn.generator import to_unconstrained
     from posehmm.models.hhmm import HHMM
@@ -111,7 +112,7 @@ def main(argv=None) -> int:
               f"D acc real {last['d_accuracy_real']:.2f} fake {last['d_accuracy_fake']:.2f}", flush=True)
     if args.variance:
         gen = to_unconstrained(init)
-        x, m = adv._as_batch(seqs, None, np.dtype(args.dtype))
+        x, m = pad_batch(seqs, dtype=np.dtype(args.dtype))
         cfg = adv.AdversarialConfig(batch_size=args.batch)
         disc = adv.init_discriminator(jax.random.PRNGKey(args.seed), gen, x, m, cfg, seed=args.seed)
         mask = jnp.asarray(m[: args.batch])

@@ -84,7 +84,9 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", args.dtype == "float64")
-    from posehmm.baselines import METHODS
+    from posehmm import registry
+
+    METHODS = {k: registry.model_class(k) for k in registry.kinds() if registry.info(k).size != "num_states"}
     from posehmm.data.preprocess import channel_body_parts
 
     data = load_walking(args.data_dir.resolve(), TRIALS)

@@ -303,9 +303,9 @@ FAST = dict(batch_size=8, discriminator_states=2, em_iters=5)
 def test_resume_equals_uninterrupted_run(synthetic, tmp_path):
     _, seqs, start = synthetic
     full, info_full = adv.fit_adversarial(seqs, start, seed=4, epochs=4, **FAST)
-    cache = adv._train_step._cache_size()
+    cache = adv.step._cache_size()
     part, info_part = adv.fit_adversarial(seqs, start, seed=4, epochs=2, checkpoint_dir=tmp_path, **FAST)
-    assert adv._train_step._cache_size() == cache      # the same shapes compile nothing new
+    assert adv.step._cache_size() == cache      # the same shapes compile nothing new
     assert info_part.num_epochs == 2
     resumed, info_res = adv.fit_adversarial(seqs, start, seed=4, epochs=4, checkpoint_dir=tmp_path, resume=True,
                                             **FAST)
@@ -375,6 +375,78 @@ def test_bad_inputs_raise_named_errors(synthetic):
     with pytest.raises(InvalidValueError, match="checkpoint_dir"):
         adv.fit_adversarial(seqs, start, seed=0, epochs=1, resume=True)
 
+
+
+# ---------------------------------------------------------------------------------------------
+# The discriminator protocol and the optimisers
+
+
+def test_every_configurable_discriminator_has_one_protocol_instance():
+    from posehmm.configs.adversarial import DISCRIMINATORS
+    from posehmm.learn import cnn_discriminator as C
+    from posehmm.learn import discriminator as Dm
+
+    assert tuple(adv.DISCRIMINATORS_BY_NAME) == DISCRIMINATORS
+    assert adv.get_discriminator("hmm") is Dm.HMM_PAIR and adv.get_discriminator("cnn") is C.TEMPORAL_CNN
+    for d in adv.DISCRIMINATORS_BY_NAME.values():
+        assert isinstance(d, adv.Discriminator) and all(callable(f) for f in d)
+        hash(d)                                   # usable as a static jit argument
+    assert adv.get_discriminator(Dm.HMM_PAIR) is Dm.HMM_PAIR
+    with pytest.raises(InvalidValueError, match="discriminator must be one of"):
+        adv.get_discriminator("gan")
+
+
+@pytest.mark.parametrize("kind", ["hmm", "cnn"])
+def test_discriminator_template_has_the_leaves_of_init(kind):
+    """What a checkpoint is restored into (``template``) has the structure, shapes and dtypes of a
+    fresh ``init``, and so has the discriminator's optimiser state."""
+    rng = np.random.default_rng(0)
+    mask = np.arange(6)[None] < np.array([6, 5, 6, 4])[:, None]
+    x = np.where(mask[..., None], rng.normal(size=(4, 6, 2)), 0.0)
+    drawn = []
+
+    def sample_fake(key):
+        drawn.append(key)
+        return np.where(mask[..., None], x + 0.5, 0.0), mask
+
+    cfg = adv.AdversarialConfig(discriminator=kind, discriminator_states=2, em_iters=1, cnn_hidden=4, cnn_kernel=3)
+    disc = adv.get_discriminator(kind)
+    params = disc.init(jax.random.PRNGKey(0), (x, mask), sample_fake, cfg, seed=0)
+    assert len(drawn) == (kind == "hmm")         # only the pair's phi^- is fitted to generated sequences
+    template = disc.template(2, cfg, x.dtype)
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(template)
+    for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(template)):
+        assert np.shape(a) == np.shape(b) and np.asarray(a).dtype == np.asarray(b).dtype
+    opt = disc.optimizer(cfg, 3)
+    assert jax.tree_util.tree_structure(opt.init(params)) == jax.tree_util.tree_structure(opt.init(template))
+
+
+def test_momentum_sgd_scales_the_log_scale_leaves_and_keeps_the_checkpoint_layout():
+    """The generator's optax chain: clip, momentum, decayed rate, log-scale leaves at ``log_scale_factor``;
+    its state's leaves are the momentum (the parameters' shapes) and the step count, nothing else
+    (the leaf layout of a resume checkpoint)."""
+    from posehmm.learn.adversarial import optim
+    from posehmm.learn import discriminator as Dm
+
+    cfg = adv.AdversarialConfig(learning_rate=0.05, clip=1.0, momentum=0.1, log_scale_factor=0.1)
+    gen = G.to_unconstrained(_tiny_hyper())
+    grads = jax.tree_util.tree_map(lambda a: jnp.linspace(-2.0, 2.0, a.size).reshape(a.shape), gen)
+    opt = optim.generator_optimizer(cfg, steps_per_epoch=3)
+    state = opt.init(gen)
+    leaves = jax.tree_util.tree_leaves(state)
+    assert [np.shape(a) for a in leaves] == [np.shape(a) for a in jax.tree_util.tree_leaves(gen)] + [()]
+    with jax.numpy_dtype_promotion("standard"):
+        upd, state = opt.update(grads, state, gen)
+        upd2, _ = opt.update(grads, state, gen)
+    lr = float(optim.schedule(0.05, cfg, 3)(jnp.zeros((), jnp.int32)))    # at optax's int32 step count
+    for name in G.GeneratorParams._fields:
+        factor = 0.1 if name in optim.GENERATOR_LOG_SCALE_FIELDS else 1.0
+        clipped = np.clip(np.asarray(getattr(grads, name)), -1.0, 1.0)
+        np.testing.assert_allclose(np.asarray(getattr(upd, name)), -lr * factor * clipped, rtol=1e-14)
+        np.testing.assert_allclose(np.asarray(getattr(upd2, name)), -lr * factor * 1.1 * clipped, rtol=1e-14)
+    u = Dm.HMMLogits(jnp.zeros(2), jnp.zeros((2, 2)), jnp.zeros((2, 1)), jnp.zeros((2, 1)))
+    mask = optim.field_mask(("log_sigma",))(Dm.HMMPairParams(u, u))
+    assert mask == Dm.HMMPairParams(*[Dm.HMMLogits(False, False, False, True)] * 2)
 
 @pytest.mark.slow
 def test_real_cmu_walking_short_run(data_root):

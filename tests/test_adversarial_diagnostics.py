@@ -11,6 +11,7 @@ import pytest
 
 from posehmm.errors import InvalidValueError
 from posehmm.learn import adversarial as adv
+from posehmm.learn import discriminator as Dm
 from posehmm.learn import generator as G
 from posehmm.transform import centre_on_observed
 from posehmm.params import HHMMHyper
@@ -52,10 +53,10 @@ def test_pathwise_loss_gradient_flows_through_the_transform():
     x, mask, _ = _ragged(2, n=2, t=10)
     rng = np.random.default_rng(3)
     q, d = 2, 3
-    u = adv._hmmd.HMMLogits(jnp.zeros(q), jnp.asarray(rng.normal(size=(q, q))), jnp.asarray(rng.normal(size=(q, d))),
-                            jnp.asarray(rng.normal(size=(q, d)) * 0.2))
+    u = Dm.HMMLogits(jnp.zeros(q), jnp.asarray(rng.normal(size=(q, q))), jnp.asarray(rng.normal(size=(q, d))),
+                     jnp.asarray(rng.normal(size=(q, d)) * 0.2))
     v = u._replace(means=u.means + 0.5)
-    disc = adv._hmmd.HMMPairParams(u, v)
+    disc = Dm.HMMPairParams(u, v)
     opts = dict(centre=True, scale_floor=0.3, smoothing=3)
     losses, gx = adv.generator_losses("hmm", disc, jnp.asarray(x), jnp.asarray(mask), with_grad=True, **opts)
     eps = 1e-6
@@ -210,6 +211,12 @@ def test_cli_log_dir_and_transform(tmp_path, capsys):
 
 
 def test_cli_names_the_learnable_parameters_the_learner_has():
-    from posehmm.cli.fit import LEARNABLE
+    """``posehmm fit --learn`` is the flag of ``AdversarialConfig.learn``, whose choices are the
+    learner's parameters, one per generator field (the command builds its flags from the configs)."""
+    import dataclasses
 
-    assert LEARNABLE == adv.LEARNABLE
+    from posehmm.configs import fields
+
+    learn = next(f for f in dataclasses.fields(adv.AdversarialConfig) if f.name == "learn")
+    assert fields.flag(learn).name == "--learn" and fields.bounds(learn).choices == adv.LEARNABLE
+    assert len(adv.LEARNABLE) == len(G.GeneratorParams._fields)

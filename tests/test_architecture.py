@@ -148,3 +148,93 @@ def test_aliases_resolve_and_unknown_kinds_are_named():
     assert [registry.info(k).label for k in ("hmm", "hhmm-m", "hhmm-a")] == ["HMM", "HHMM-M", "HHMM-A"]
     with pytest.raises(InvalidValueError, match="unknown model kind 'nope'.*hhmm-m"):
         registry.canonical("nope")
+
+
+NAMED_TUPLE_API = {"_replace", "_fields", "_asdict", "_make", "_field_defaults"}
+
+
+def _private_uses(path: Path, module: str | None = None) -> list[str]:
+    """``line: name`` for every private (single-underscore) name of another posehmm module that
+    ``path`` imports (``from x import _y``) or reaches through an imported module (``mod._y``).
+    Private modules themselves (``posehmm._validate``) are fine; so is NamedTuple API."""
+    module = module or _module_name(path)
+    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    tree = ast.parse(path.read_text(), str(path))
+    aliases: dict[str, str] = {}
+    out = []
+
+    def private(name: str) -> bool:
+        return name.startswith("_") and not name.startswith("__") and name not in NAMED_TUPLE_API
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] != "posehmm":
+                continue
+            for a in node.names:
+                target = f"{mod}.{a.name}"
+                if (SRC.parent / Path(*target.split("."))).with_suffix(".py").exists() or \
+                        (SRC.parent / Path(*target.split("."))).is_dir():
+                    aliases[a.asname or a.name] = target          # a module
+                elif private(a.name) and mod != module:
+                    out.append(f"{node.lineno}: from {mod} import {a.name}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "posehmm" and a.asname:
+                    aliases[a.asname] = a.name
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases \
+                and private(node.attr):
+            out.append(f"{node.lineno}: {aliases[node.value.id]}.{node.attr}")
+    return out
+
+
+def test_no_private_name_crosses_a_module_boundary():
+    """A helper several modules need is a documented public function of the module that owns it."""
+    bad = [f"{p.relative_to(SRC)}:{use}" for p in MODULES for use in _private_uses(p)]
+    assert not bad, "private names used from another module:\n" + "\n".join(bad)
+
+
+def test_the_private_name_check_sees_both_spellings(tmp_path):
+    f = tmp_path / "fake.py"
+    f.write_text("from ..models.base import _hidden, Score\nfrom . import discriminator as _d\n"
+                 "from .. import _validate\n\ndef g(p):\n    _validate.is_concrete(p)\n    p._replace(a=1)\n"
+                 "    return _d._loglik_grad(p)\n")
+    assert _private_uses(f, "posehmm.learn.fake") == ["1: from posehmm.models.base import _hidden",
+                                                      "8: posehmm.learn.discriminator._loglik_grad"]
+
+
+MAX_MODULE_LINES = 600
+
+
+def test_no_module_is_over_600_lines():
+    long = {str(p.relative_to(SRC)): n for p in MODULES if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by responsibility): {long}"
+
+
+def test_every_kind_declares_its_size_dtype_and_bounded_configs():
+    """Everything a kind needs to say is in its registry entry; its configs import no JAX."""
+    import dataclasses
+    import subprocess
+    import sys
+
+    from posehmm.configs import fields
+
+    for kind in registry.kinds():
+        entry = registry.info(kind)
+        classes = registry.config_classes(kind)
+        assert classes and entry.dtype in ("float32", "float64"), kind
+        names = {f.name for c in classes for f in dataclasses.fields(c)}
+        assert entry.size in names, (kind, entry.size)
+        unbounded = [f.name for c in classes for f in dataclasses.fields(c) if fields.bounds(f) is None]
+        assert not unbounded, (kind, unbounded)
+        assert entry.starts_from is None or entry.starts_from in registry.kinds()
+    code = ("import sys; from posehmm import registry\n"
+            "[registry.config_classes(k) for k in registry.kinds()]\n"
+            "print('jax' in sys.modules or 'numpy' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "False", r.stderr

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from posehmm.baselines import CRBM, ERD, GPDM, METHODS, Baseline, load
+from posehmm import registry
+from posehmm.baselines import CRBM, ERD, GPDM, Baseline, load
 from posehmm.baselines import crbm as crbm_mod
 from posehmm.baselines import erd as erd_mod
 from posehmm.baselines import gpdm as gpdm_mod
@@ -238,7 +239,7 @@ def test_gpdm_sequence_pairs_stay_within_sequences():
 @pytest.mark.parametrize("name", LEARN)
 def test_reconstructs_hidden_channels_of_periodic_motion(name, train_data, test_data):
     model = fitted(name, train_data)
-    assert np.all(np.isfinite(model.info.loss)) and model.info.seconds > 0
+    assert np.all(np.isfinite(model.info.objective)) and model.info.seconds > 0
     for x in test_data:
         observed = hide_first_half(x)
         filled = model.reconstruct(np.where(observed, x, np.nan), observed)
@@ -257,13 +258,13 @@ def test_save_load_gives_identical_predictions(name, train_data, test_data, tmp_
     model.save(path, preprocessing={"fps": 30})
     again = load(path)
     assert again.preprocessing == {"fps": 30}
-    assert type(again) is type(model) and again.info.num_iters == model.info.num_iters
+    assert type(again) is type(model) and again.info.num_iterations == model.info.num_iterations
     x = test_data[0]
     observed = hide_first_half(x)
     np.testing.assert_array_equal(again.reconstruct(x, observed), model.reconstruct(x, observed))
     np.testing.assert_array_equal(again.sample(3, 3, 20).x, model.sample(3, 3, 20).x)
     arrays, config = model.to_arrays()
-    rebuilt = METHODS[name].from_arrays(arrays, config)
+    rebuilt = registry.model_class(name).from_arrays(arrays, config)
     np.testing.assert_array_equal(rebuilt.reconstruct(x, observed), model.reconstruct(x, observed))
 
 
@@ -294,8 +295,9 @@ def test_fit_is_deterministic_under_seed(name, train_data):
 def test_registry_and_common_interface():
     from posehmm.baselines import TSBN
 
-    assert METHODS == {"crbm": CRBM, "erd": ERD, "gpdm": GPDM, "tsbn": TSBN}
-    for cls in METHODS.values():
+    baselines = {k: registry.model_class(k) for k in registry.kinds() if registry.info(k).size != "num_states"}
+    assert baselines == {"crbm": CRBM, "erd": ERD, "gpdm": GPDM, "tsbn": TSBN}
+    for cls in baselines.values():
         model = cls(seed=0)
         for attr in ("fit", "reconstruct", "sample", "to_arrays", "from_arrays", "save", "load"):
             assert callable(getattr(model, attr))
@@ -385,7 +387,7 @@ def test_short_fit_on_cmu_walking_is_finite(name, data_root):
         "gpdm": GPDM(num_iters=20, recon_iters=10, max_frames=150, seed=0),
     }[name]
     model = short.fit(seqs[:2], progress=False)
-    assert np.all(np.isfinite(model.info.loss))
+    assert np.all(np.isfinite(model.info.objective))
     x = seqs[2][:60]
     observed = np.ones(x.shape, bool)
     observed[:30, :6] = False

@@ -343,6 +343,35 @@ def test_bad_input_errors():
     assert issubclass(ShapeError, PosehmmError) and issubclass(ProbabilityError, PosehmmError)
 
 
+def test_engine_has_two_tiers_and_no_private_imports():
+    """The engine is array kernels plus checked entry points, nothing in between: the entry points'
+    checks run on concrete values and are skipped on traced ones (so jitted callers use them), and
+    no module of the package imports a private name from another of its modules."""
+    import ast
+    from pathlib import Path
+
+    import posehmm
+    from posehmm.hmm import emissions, inference, kernels, sample, viterbi
+
+    for mod in (emissions, inference, sample, viterbi):
+        assert not [n for n in vars(mod) if n.endswith("_kernel") and not n.startswith("_")
+                    and getattr(kernels, n, None) is not vars(mod)[n]], mod.__name__
+    params = _params(12, 3, 2)
+    x = np.asarray(_data(12, params, 10))
+    bad = params._replace(transition_matrix=np.asarray(params.transition_matrix) * 2)
+    with pytest.raises(ProbabilityError):
+        hmm.log_likelihood(bad, x)
+    assert np.isfinite(float(jax.jit(hmm.log_likelihood)(bad, x)))        # traced: unchecked
+    src = Path(posehmm.__file__).parent
+    private = []
+    for path in src.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("posehmm")):
+                private += [f"{path.relative_to(src)}:{node.lineno} {a.name}" for a in node.names
+                            if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not private, private
+
+
 def test_no_recompilation_on_second_call():
     from posehmm.hmm import inference
 
@@ -409,7 +438,7 @@ def test_em_step_equals_m_step_of_summed_per_sequence_statistics(dtype, rtol):
 def _ragged_smoother_batch(n):
     """``(params, x, mask, ll)``: a ragged batch of ``n`` sequences (T <= 12, Q = 3, D = 2) and its
     emission log-likelihoods."""
-    from posehmm.hmm.emissions import emission_kernel
+    from posehmm.hmm.emissions import emission_log_likelihoods
 
     rng = np.random.default_rng(11)
     params = _params(5, 3, 2)
@@ -417,7 +446,7 @@ def _ragged_smoother_batch(n):
     lengths = rng.integers(1, t + 1, n)
     mask = jnp.asarray(np.arange(t)[None] < lengths[:, None])
     x = jnp.asarray(np.where(np.asarray(mask)[..., None], rng.standard_normal((n, t, 2)), 0.0))
-    return params, x, mask, jax.vmap(emission_kernel, in_axes=(None, 0, None))(params, x, None)
+    return params, x, mask, jax.vmap(emission_log_likelihoods, in_axes=(None, 0))(params, x)
 
 
 @pytest.mark.parametrize("n", [5, 40])      # row updates, and the (Q, Q) @ (Q, N) product (N >= 32)

@@ -11,10 +11,10 @@ import pytest
 from posehmm.errors import InvalidValueError, PosehmmError, ShapeError
 from posehmm.hmm.gradients import METHODS, logit_grads, loglik_grad, softmax_logit_grad
 from posehmm.hmm import HMMParams, pad_batch
-from posehmm.hmm.inference import log_likelihood_kernel
+from posehmm.hmm.inference import log_likelihood
 
 Q, D, T = 3, 2, 12
-_ll_jit = jax.jit(log_likelihood_kernel)   # unvalidated: lets finite differences leave the simplex
+_ll_jit = jax.jit(log_likelihood)   # checks skipped on traced values: lets finite differences leave the simplex
 
 
 @pytest.fixture(scope="module")
@@ -229,6 +229,24 @@ def test_unknown_method_and_bad_input_raise(model):
     bad[4, 1] = np.nan
     with pytest.raises(PosehmmError, match="non-finite"):
         loglik_grad(params, bad, method="forward")
+
+
+def test_posehmm_gradients_is_a_deprecated_alias():
+    """``posehmm.hmm.gradients`` is the one public path; the old alias still serves the same functions,
+    with a DeprecationWarning for every name read from it."""
+    import importlib
+
+    from posehmm.hmm import gradients
+
+    alias = importlib.import_module("posehmm.gradients")
+    for name in ("METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"):
+        with pytest.warns(DeprecationWarning, match=f"import {name} from posehmm.hmm.gradients"):
+            assert getattr(alias, name) is getattr(gradients, name)
+    with pytest.warns(DeprecationWarning):
+        from posehmm.gradients import loglik_grad as old
+    assert old is loglik_grad
+    with pytest.raises(AttributeError):
+        alias.nope
 
 
 @pytest.mark.parametrize("blocks", [False, pytest.param(True, marks=pytest.mark.slow)])

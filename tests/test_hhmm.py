@@ -17,7 +17,7 @@ from posehmm.hmm import log_likelihood, posteriors
 from posehmm.learn import map_em as map_em_mod
 from posehmm.learn.empirical_bayes import EBConfig, _check_monotone, initial_hyper, prepare_batch
 from posehmm.models import HHMM, GaussianHMM, HHMMHyper, SequenceParams
-from posehmm.models.hhmm import sample_theta
+from posehmm.learn.generator import sample_theta
 
 Q, D, N, T = 3, 2, 40, 200
 

@@ -80,7 +80,7 @@ def test_reproduce_puts_baseline_rows_in_every_table(data_root, tmp_path):
 def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, monkeypatch):
     """Swept methods as curves with std error bars, other kinds at the table Q, baselines (no Q)
     as a line with a band; .svg and .pdf are vector, .png raster."""
-    from posehmm.experiments.reproduce import _figure
+    from posehmm.experiments.figures import fig1
 
     def cell(m, s):
         return (m, s)
@@ -103,7 +103,7 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, mon
         return original(self, x, y, yerr=yerr, **kw)
 
     monkeypatch.setattr(matplotlib.axes.Axes, "errorbar", recording)
-    _figure(tmp_path / "fig.svg", "walking", act, 10)
+    fig1(tmp_path / "fig.svg", "walking", act, 10)
     svg = (tmp_path / "fig.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
     for text in ("<!-- HHMM-A (Q = 10) -->", "<!-- CRBM (no Q) -->", "<!-- HMM -->", "walking: reconstruction PCC",
@@ -116,9 +116,9 @@ def test_fig1_shows_every_method_with_error_bars_in_vector_formats(tmp_path, mon
                                                                ("HHMM-A (Q = 10)", [10], [0.02]),
                                                                ("HHMM-A (Q = 10)", [10], [0.4])]
     assert not any(c[0].startswith("CRBM") for c in calls)          # a baseline is a line with a band
-    _figure(tmp_path / "fig.pdf", "walking", act, 10)
+    fig1(tmp_path / "fig.pdf", "walking", act, 10)
     assert (tmp_path / "fig.pdf").read_bytes()[:4] == b"%PDF"
-    _figure(tmp_path / "fig.png", "walking", act, 10)
+    fig1(tmp_path / "fig.png", "walking", act, 10)
     assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
     from posehmm.errors import InvalidValueError
     from posehmm.experiments.reproduce import ReproduceConfig

@@ -96,7 +96,7 @@ def periodic_model():
 @pytest.mark.slow
 def test_learns_a_periodic_motion(periodic_model):
     m = periodic_model
-    bound = -m.info.loss
+    bound = -m.info.objective
     assert bound[-1] > bound[0] + 2.0                        # per frame (D = 3): the bound rises well above its start
     x = _periodic(2, seed=5)[0]
     for ch, least in ((0, 0.8), (1, 0.9)):                  # sin or cos hidden for half the window

@@ -12,8 +12,10 @@ import importlib
 from ._version import __version__ as __version__
 from .runtime import tune_malloc as tune_malloc
 
-__all__ = ["__version__", "tune_malloc", "hmm", "gradients", "errors", "params", "registry", "learn", "models",
+__all__ = ["__version__", "tune_malloc", "hmm", "errors", "params", "registry", "learn", "models",
            "baselines", "data", "metrics"]
+
+# "gradients" stays importable for one release: the deprecated alias of posehmm.hmm.gradients.
 
 _LAZY = {"hmm", "gradients", "errors", "params", "registry", "learn", "models", "baselines", "data", "metrics",
          "priors", "viz", "datasets", "experiments"}

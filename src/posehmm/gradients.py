@@ -1,5 +1,21 @@
-"""Alias of :mod:`posehmm.hmm.gradients` (the gradients are part of the engine); kept for existing imports."""
+"""Deprecated alias of :mod:`posehmm.hmm.gradients`, the one public path of the gradients (they are
+part of the engine). Every name read from here warns :class:`DeprecationWarning`; the alias goes in
+the next release."""
 
-from .hmm.gradients import METHODS, batch_loglik_grad, logit_grads, loglik_grad, softmax_logit_grad
+from __future__ import annotations
 
-__all__ = ["METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"]
+import warnings
+
+__all__: list[str] = []
+
+_NAMES = ("METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads")
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        warnings.warn(f"posehmm.gradients is deprecated; import {name} from posehmm.hmm.gradients",
+                      DeprecationWarning, stacklevel=2)
+        from .hmm import gradients
+
+        return getattr(gradients, name)
+    raise AttributeError(f"module 'posehmm.gradients' has no attribute {name!r}")

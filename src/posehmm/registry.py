@@ -1,10 +1,15 @@
-"""Model kinds: one table from a kind's name to its class, shared by the CLI, ``reproduce`` and model files.
+"""Model kinds: one table from a kind's name to everything about it, shared by the CLI, ``reproduce``
+and model files.
 
 A kind is the name a model file stores (``"hhmm-m"``) and the name ``posehmm fit --method`` and
-``posehmm reproduce --methods`` take. The table sits at the bottom of the package and imports no
-model: built-in kinds are declared here by the dotted path of their class, which is imported on
-first use; the class itself registers with :func:`register_kind` when its module is imported, and
-a third-party model kind does the same (then imports its module before use).
+``posehmm reproduce --methods`` take. Its entry (:class:`KindInfo`) says all a caller needs to know
+about it: the class, the constructor argument that sizes it, its preferred dtype, and its
+configuration dataclasses (:mod:`posehmm.configs`), whose fields carry their bounds and the flags
+``posehmm fit`` builds from them. The table sits at the bottom of the package and imports no
+model: built-in kinds are declared here by dotted paths, imported on first use (the configs are
+JAX-free, so ``--help`` and flag checks stay fast); the class itself registers with
+:func:`register_kind` when its module is imported, and a third-party model kind does the same
+(then imports its module before use).
 
 Examples:
     >>> from posehmm import registry
@@ -21,7 +26,8 @@ from dataclasses import dataclass
 
 from .errors import InvalidValueError
 
-__all__ = ["KindInfo", "declare", "register_kind", "canonical", "kinds", "info", "model_class", "create", "spellings"]
+__all__ = ["KindInfo", "declare", "register_kind", "canonical", "kinds", "info", "model_class", "config_classes",
+           "takes", "check_options", "create", "spellings"]
 
 
 @dataclass(frozen=True)
@@ -33,7 +39,16 @@ class KindInfo:
         target: ``"module:Class"`` of the class, imported on first use.
         label: the name tables and plots print (``"HHMM-M"``).
         aliases: other accepted spellings (``"ml"``).
-        uses_states: the constructor takes ``num_states`` (the HMM family) or not (the baselines).
+        size: the constructor argument that sizes the model (``"num_states"`` for the HMM family,
+            set by ``--states``; ``"num_hidden"`` or ``"latent_dim"`` for a baseline, set by ``--size``).
+        dtype: the float dtype it trains in by default (``"float64"``, or ``"float32"`` for the
+            neural-network baselines).
+        configs: ``"module:Class"`` of each configuration dataclass whose fields the constructor
+            takes (:mod:`posehmm.configs`; JAX-free).
+        checkpoints: the kind writes a per-epoch checkpoint (``fit --resume``) and a training log
+            (``fit --log-dir``).
+        starts_from: the kind whose fitted model a fit of this one starts from (``fit(..., init=model)``;
+            HHMM-A starts from HHMM-M), or None.
         description: one line for ``--help``.
     """
 
@@ -41,8 +56,17 @@ class KindInfo:
     target: str
     label: str
     aliases: tuple[str, ...] = ()
-    uses_states: bool = True
+    size: str = "num_states"
+    dtype: str = "float64"
+    configs: tuple[str, ...] = ()
+    checkpoints: bool = False
+    starts_from: str | None = None
     description: str = ""
+
+    @property
+    def uses_states(self) -> bool:
+        """Sized by ``num_states`` (``--states``): the HMM family."""
+        return self.size == "num_states"
 
 
 _KINDS: dict[str, KindInfo] = {}
@@ -50,10 +74,12 @@ _ALIASES: dict[str, str] = {}
 _CLASSES: dict[str, type] = {}
 
 
-def declare(name: str, target: str, *, label: str | None = None, aliases=(), uses_states: bool = True,
+def declare(name: str, target: str, *, label: str | None = None, aliases=(), size: str = "num_states",
+            dtype: str = "float64", configs=(), checkpoints: bool = False, starts_from: str | None = None,
             description: str = "") -> KindInfo:
-    """Add (or replace) a kind in the table; ``target`` is ``"module:Class"``."""
-    entry = KindInfo(name, target, label or name, tuple(aliases), bool(uses_states), description)
+    """Add (or replace) a kind in the table; ``target`` and each of ``configs`` are ``"module:Class"``."""
+    entry = KindInfo(name, target, label or name, tuple(aliases), str(size), str(dtype), tuple(configs),
+                     bool(checkpoints), starts_from, description)
     _KINDS[name] = entry
     for alias in entry.aliases:
         _ALIASES[alias] = name
@@ -97,37 +123,75 @@ def info(name: str) -> KindInfo:
     return _KINDS[canonical(name)]
 
 
+def _resolve(target: str):
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
 def model_class(name: str) -> type:
     """The class serving a kind (or alias), importing its module on first use."""
     kind = canonical(name)
     if kind not in _CLASSES:
-        module, _, attr = _KINDS[kind].target.partition(":")
-        cls = getattr(importlib.import_module(module), attr)
-        _CLASSES.setdefault(kind, cls)
+        _CLASSES.setdefault(kind, _resolve(_KINDS[kind].target))
     return _CLASSES[kind]
 
 
-def create(name: str, *, num_states: int, seed: int, **options):
-    """A new, unfitted model of a kind: ``cls(num_states=..., seed=..., **options)`` (no
-    ``num_states`` for kinds that do not use it)."""
+def config_classes(name: str) -> tuple[type, ...]:
+    """The configuration dataclasses of a kind (:mod:`posehmm.configs`; importing them loads no JAX)."""
+    return tuple(_resolve(t) for t in info(name).configs)
+
+
+def takes(name: str, option: str) -> bool:
+    """Whether a kind's constructor takes config field ``option`` (e.g. ``"centre"``)."""
+    return any(option in cls.__dataclass_fields__ for cls in config_classes(name))
+
+
+def check_options(name: str, options: dict, *, what: str = "option") -> dict:
+    """``options`` (constructor keyword arguments of a kind, e.g. from ``--baseline-option`` or a
+    model file) checked against the bounds of the kind's config fields; unknown names and values
+    out of bounds are :class:`InvalidValueError`. Returns them coerced to plain types."""
+    from .configs.fields import check_values
+
+    try:
+        return check_values(config_classes(name), dict(options), what=what)
+    except InvalidValueError as exc:
+        raise InvalidValueError(f"{info(name).name}: {exc}") from None
+
+
+def create(name: str, *, seed: int, size: int | None = None, num_states: int | None = None, **options):
+    """A new, unfitted model of a kind: ``cls(**{entry.size: size}, seed=seed, **options)``.
+
+    ``size`` sets the kind's size argument (:attr:`KindInfo.size`; its default when None);
+    ``num_states`` is the HMM family's size by its own name, ignored by the other kinds.
+    """
     entry = info(name)
     cls = model_class(entry.name)
-    if entry.uses_states:
-        return cls(num_states=int(num_states), seed=int(seed), **options)
+    if size is None and entry.uses_states:
+        size = num_states
+    if size is not None:
+        options[entry.size] = int(size)
     return cls(seed=int(seed), **options)
 
 
-declare("hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="HMM",
+_HMM_CONFIG = "posehmm.configs.hmm:HMMConfig"
+_EB_CONFIG = "posehmm.configs.hmm:EBConfig"
+_ADV_CONFIG = "posehmm.configs.adversarial:AdversarialConfig"
+
+declare("hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="HMM", configs=(_HMM_CONFIG,),
         description="plain Gaussian HMM by Baum-Welch")
-declare("hhmm-m", "posehmm.models.hhmm:HHMM", label="HHMM-M", aliases=("ml",),
+declare("hhmm-m", "posehmm.models.hhmm:HHMM", label="HHMM-M", aliases=("ml",), configs=(_EB_CONFIG,),
         description="hierarchical HMM by maximum likelihood (Algorithm 1: MAP-EM + empirical Bayes)")
 declare("hhmm-a", "posehmm.models.hhmm:AdversarialHHMM", label="HHMM-A", aliases=("adversarial",),
+        configs=(_EB_CONFIG, _ADV_CONFIG), checkpoints=True, starts_from="hhmm-m",
         description="hierarchical HMM learned adversarially, started from HHMM-M")
-declare("crbm", "posehmm.baselines.crbm:CRBM", label="CRBM", uses_states=False,
-        description="conditional RBM (Taylor, Hinton & Roweis 2006)")
-declare("erd", "posehmm.baselines.erd:ERD", label="ERD", uses_states=False,
+declare("crbm", "posehmm.baselines.crbm:CRBM", label="CRBM", size="num_hidden", dtype="float32",
+        configs=("posehmm.configs.baselines:CRBMConfig",), description="conditional RBM (Taylor, Hinton & Roweis 2006)")
+declare("erd", "posehmm.baselines.erd:ERD", label="ERD", size="num_hidden", dtype="float32",
+        configs=("posehmm.configs.baselines:ERDConfig",),
         description="encoder-recurrent-decoder (Fragkiadaki et al. 2015)")
-declare("tsbn", "posehmm.baselines.tsbn:TSBN", label="TSBN", uses_states=False,
+declare("tsbn", "posehmm.baselines.tsbn:TSBN", label="TSBN", size="num_hidden", dtype="float32",
+        configs=("posehmm.configs.baselines:TSBNConfig",),
         description="temporal sigmoid belief network (Gan et al. 2015)")
-declare("gpdm", "posehmm.baselines.gpdm:GPDM", label="GPDM", uses_states=False,
+declare("gpdm", "posehmm.baselines.gpdm:GPDM", label="GPDM", size="latent_dim",
+        configs=("posehmm.configs.baselines:GPDMConfig",),
         description="Gaussian process dynamical model (Wang, Fleet & Hertzmann 2008)")

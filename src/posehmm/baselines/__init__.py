@@ -1,8 +1,8 @@
 """The paper's comparison baselines (method.md §6): CRBM, ERD, GPDM and TSBN.
 
-All three share the HHMM models' interface, so the experiment harness treats them alike::
+All four share the HHMM models' interface, so the experiment harness treats them alike::
 
-    model = METHODS["crbm"](num_hidden=100, seed=0).fit(sequences)   # list of (T_n, D) z-scored arrays
+    model = CRBM(num_hidden=100, seed=0).fit(sequences)   # list of (T_n, D) z-scored arrays
     filled = model.reconstruct(x, observed)                          # (T, D); observed entries kept
     generated = model.sample(seed, num_sequences, num_timesteps).x   # (N, T, D)
     model.save("crbm.npz"); same = Baseline.load("crbm.npz")
@@ -19,16 +19,13 @@ Importing this package imports JAX (and equinox/optax for ERD); keep CLI imports
 
 from __future__ import annotations
 
-from .common import Baseline, FitInfo
+from .common import Baseline
 from .crbm import CRBM
 from .erd import ERD
 from .gpdm import GPDM
 from .tsbn import TSBN
 
-__all__ = ["CRBM", "ERD", "GPDM", "TSBN", "METHODS", "Baseline", "FitInfo", "load"]
-
-METHODS: dict[str, type[Baseline]] = {"crbm": CRBM, "erd": ERD, "gpdm": GPDM, "tsbn": TSBN}
-"""The baseline kinds (also in :mod:`posehmm.registry`)."""
+__all__ = ["CRBM", "ERD", "GPDM", "TSBN", "Baseline", "load"]
 
 
 def load(path) -> Baseline:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import jax
@@ -19,10 +18,11 @@ import numpy as np
 
 from .. import registry
 from .._random import as_key, host_rng
+from .._validate import check_missing
 from .._validate import check_sample_args as check_sample_args
 from .._validate import check_sequences as _check_sequences
 from ..errors import InvalidValueError, ModelFileError, ShapeError
-from ..models.base import MotionModel, Samples
+from ..models.base import FitInfo, MotionModel, Samples
 
 __all__ = [
     "FitInfo",
@@ -37,30 +37,6 @@ __all__ = [
     "choose_seed_windows",
     "pick_seed_windows",
 ]
-
-
-@dataclass
-class FitInfo:
-    """Record of one ``fit`` call.
-
-    Attributes:
-        loss: training objective per epoch / iteration (what it is depends on the model: CD
-            reconstruction error for CRBM, next-frame MSE for ERD, negative log posterior for GPDM).
-        seconds: wall-clock training time (compilation included).
-        num_iters: number of epochs / optimiser steps taken.
-        extra: model-specific notes (e.g. the optimiser's exit message).
-    """
-
-    loss: np.ndarray
-    seconds: float
-    num_iters: int
-    extra: dict = field(default_factory=dict)
-
-    def summary(self) -> dict:
-        """JSON-ready record in the form every model's ``info.summary()`` has."""
-        loss = [float(v) for v in np.ravel(self.loss)]
-        return {"objective": loss[-1] if loss else None, "objective_trace": loss,
-                "iterations": int(self.num_iters), "converged": True, "seconds": float(self.seconds)}
 
 
 def blas_single_thread():
@@ -94,25 +70,9 @@ def check_sequences(sequences, *, min_frames: int = 2, emission_dim: int | None 
 
 
 def check_reconstruct_inputs(x, observed, emission_dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """Validate ``x (T, D)`` (finite where observed) and ``observed (T, D)`` bool for ``reconstruct``."""
-    a = np.asarray(x)
-    if a.ndim != 2:
-        raise ShapeError(f"x must be 2-D (num_timesteps, emission_dim), got shape {a.shape}")
-    if a.shape[1] != emission_dim:
-        raise ShapeError(f"x has {a.shape[1]} channels but the model expects emission_dim={emission_dim}")
-    if a.shape[0] == 0:
-        raise InvalidValueError("x is empty (0 frames)")
-    o = np.asarray(observed)
-    if o.shape != a.shape:
-        raise ShapeError(f"observed must have the shape of x {a.shape}, got {o.shape}")
-    if o.dtype != bool:
-        if not np.all((o == 0) | (o == 1)):
-            raise InvalidValueError("observed must be boolean (or 0/1)")
-        o = o.astype(bool)
-    a = a.astype(np.float64) if not np.issubdtype(a.dtype, np.floating) else a
-    if not np.all(np.isfinite(a[o])):
-        raise InvalidValueError("x has non-finite values at observed entries; only hidden entries may be NaN")
-    return a, o
+    """Validate ``x (T, D)`` (finite where observed) and ``observed (T, D)`` bool for ``reconstruct``
+    (:func:`posehmm._validate.check_missing`, the one check every model kind uses)."""
+    return check_missing("x", x, observed, emission_dim=emission_dim)
 
 
 def choose_seed_windows(sequences: list[np.ndarray], length: int, max_windows: int,
@@ -151,8 +111,24 @@ class Baseline(MotionModel):
 
     method: ClassVar[str] = ""
     has_likelihood: ClassVar[bool] = False
+    config: Any = None
     info: FitInfo | None = None
     preprocessing: dict | None = None  # JSON-ready description of the data pipeline, kept in the file
+
+    def _use_config(self, config) -> None:
+        """Keep the kind's validated config (:mod:`posehmm.configs.baselines`) and each field as an attribute."""
+        self.config = config
+        for name in type(config).__dataclass_fields__:
+            setattr(self, name, getattr(config, name))
+
+    def _config(self) -> dict[str, Any]:
+        """The constructor arguments, JSON-ready (the config's fields)."""
+        return self.config.to_dict()
+
+    def _fit_info(self, losses, num_iterations: int, seconds: float, *, details: dict | None = None) -> FitInfo:
+        """The :class:`~posehmm.models.base.FitInfo` of a baseline fit: ``objective`` the training
+        loss per epoch / step (minimised), ``details`` the model's own notes."""
+        return FitInfo(self.kind, np.asarray(losses), int(num_iterations), True, float(seconds), details or {})
 
     def _reconstruct_one(self, x: np.ndarray, observed: np.ndarray) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
@@ -181,9 +157,6 @@ class Baseline(MotionModel):
     def _sample_list(self, seed_or_key, num_sequences: int, num_timesteps: int) -> list:  # pragma: no cover
         raise NotImplementedError
 
-    def _config(self) -> dict[str, Any]:  # pragma: no cover - abstract
-        raise NotImplementedError
-
     def _state_arrays(self) -> dict[str, np.ndarray]:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -207,8 +180,8 @@ class Baseline(MotionModel):
         config = {"method": self.method, "class": type(self).__name__, "params": self._config(),
                   "state": self._state_config()}
         if self.info is not None:
-            config["fit"] = {"seconds": float(self.info.seconds), "num_iters": int(self.info.num_iters)}
-            arrays = {**self._state_arrays(), "fit_loss": np.asarray(self.info.loss)}
+            config["fit"] = {"seconds": float(self.info.seconds), "num_iters": int(self.info.num_iterations)}
+            arrays = {**self._state_arrays(), "fit_loss": np.asarray(self.info.objective)}
         else:
             arrays = self._state_arrays()
         return {k: np.asarray(v) for k, v in arrays.items()}, config
@@ -229,8 +202,8 @@ class Baseline(MotionModel):
         except KeyError as exc:
             raise ModelFileError(f"{cls.__name__} model arrays lack {exc}") from None
         fit = config.get("fit")
-        model.info = None if fit is None else FitInfo(
-            loss=np.asarray(loss if loss is not None else []), seconds=fit["seconds"], num_iters=fit["num_iters"])
+        model.info = None if fit is None else model._fit_info(np.asarray(loss if loss is not None else []),
+                                                              fit["num_iters"], fit["seconds"])
         model._fitted = True
         return model
 

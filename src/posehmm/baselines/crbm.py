@@ -25,7 +25,6 @@ frame (sampled hidden units, visible means), the frame then joins the past.
 
 from __future__ import annotations
 
-import math
 from functools import partial
 from typing import NamedTuple
 
@@ -36,8 +35,9 @@ from jax import lax
 
 from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
+from ..configs.baselines import CRBMConfig
 from ..registry import register_kind
-from .common import (Baseline, FitInfo, check_sample_args, check_sequences,
+from .common import (Baseline, check_sample_args, check_sequences,
                      choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
 
 __all__ = ["CRBM", "CRBMParams", "free_energy", "cd_gradients", "past_windows"]
@@ -209,37 +209,14 @@ class CRBM(Baseline):
                  momentum: float = 0.9, weight_decay: float = 2e-4, num_epochs: int = 200, batch_size: int = 100,
                  cd_steps: int = 1, num_meanfield: int = 20, num_gibbs: int = 30, init_scale: float = 0.01,
                  num_seed_windows: int = 256, seed: int = 0):
-        for name, v in (("num_hidden", num_hidden), ("order", order), ("num_epochs", num_epochs),
-                        ("batch_size", batch_size), ("cd_steps", cd_steps), ("num_meanfield", num_meanfield),
-                        ("num_gibbs", num_gibbs), ("num_seed_windows", num_seed_windows)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidValueError(f"CRBM {name} must be a positive int, got {v!r}")
-        for name, v in (("learning_rate", learning_rate), ("momentum", momentum), ("weight_decay", weight_decay),
-                        ("init_scale", init_scale)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidValueError(f"CRBM {name} must be a finite number >= 0, got {v!r}")
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise InvalidValueError(f"CRBM seed must be an int, got {seed!r}")
-        self.num_hidden, self.order = int(num_hidden), int(order)
-        self.learning_rate, self.momentum = float(learning_rate), float(momentum)
-        self.weight_decay = float(weight_decay)
-        self.num_epochs, self.batch_size, self.cd_steps = int(num_epochs), int(batch_size), int(cd_steps)
-        self.num_meanfield, self.num_gibbs, self.init_scale = int(num_meanfield), int(num_gibbs), float(init_scale)
-        self.num_seed_windows, self.seed = int(num_seed_windows), int(seed)
+        self._use_config(CRBMConfig(**{k: v for k, v in locals().items() if k != "self"}))
         self.params: CRBMParams | None = None
         self.seed_windows: np.ndarray | None = None
         self.frame_mean: np.ndarray | None = None
-        self.info: FitInfo | None = None
+        self.info = None
         self._fitted = False
 
     # ------------------------------------------------------------------ config / state
-
-    def _config(self) -> dict:
-        return dict(num_hidden=self.num_hidden, order=self.order, learning_rate=self.learning_rate,
-                    momentum=self.momentum, weight_decay=self.weight_decay, num_epochs=self.num_epochs,
-                    batch_size=self.batch_size, cd_steps=self.cd_steps, num_meanfield=self.num_meanfield,
-                    num_gibbs=self.num_gibbs, init_scale=self.init_scale, num_seed_windows=self.num_seed_windows,
-                    seed=self.seed)
 
     def _state_arrays(self) -> dict:
         return {**{f"param_{k}": np.asarray(v) for k, v in self.params._asdict().items()},
@@ -306,8 +283,8 @@ class CRBM(Baseline):
         self.params = params
         self.frame_mean = np.mean(np.concatenate(seqs), axis=0)
         self.seed_windows = choose_seed_windows(seqs, self.order, self.num_seed_windows, rng)
-        self.info = FitInfo(loss=losses, seconds=timer() - start, num_iters=self.num_epochs,
-                            extra={"num_pairs": int(cur.shape[0]), "batch_size": batch})
+        self.info = self._fit_info(losses, self.num_epochs, timer() - start,
+                                   details={"num_pairs": int(cur.shape[0]), "batch_size": batch})
         self._fitted = True
         return self
 

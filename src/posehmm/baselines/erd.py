@@ -31,8 +31,9 @@ from jax import lax
 
 from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
+from ..configs.baselines import ERDConfig
 from ..registry import register_kind
-from .common import (Baseline, FitInfo, check_reconstruct_inputs, check_sample_args, check_sequences,
+from .common import (Baseline, check_reconstruct_inputs, check_sample_args, check_sequences,
                      choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
 
 __all__ = ["ERD", "ERDNet", "init_erd_net", "window_loss", "batch_loss"]
@@ -232,39 +233,14 @@ class ERD(Baseline):
                  window: int = 30, batch_size: int = 16, num_steps: int = 1000, learning_rate: float = 1e-3,
                  clip_norm: float = 5.0, noise_std: float = 0.1, seed_length: int = 10, num_seed_windows: int = 1024,
                  seed: int = 0):
-        for name, v in (("num_hidden", num_hidden), ("num_layers", num_layers), ("window", window),
-                        ("batch_size", batch_size), ("num_steps", num_steps), ("seed_length", seed_length),
-                        ("num_seed_windows", num_seed_windows)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidValueError(f"ERD {name} must be a positive int, got {v!r}")
-        for name, sizes in (("encoder_sizes", encoder_sizes), ("decoder_sizes", decoder_sizes)):
-            if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1 for v in sizes):
-                raise InvalidValueError(f"ERD {name} must be positive ints, got {sizes!r}")
-        for name, v in (("learning_rate", learning_rate), ("clip_norm", clip_norm), ("noise_std", noise_std)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidValueError(f"ERD {name} must be a finite number >= 0, got {v!r}")
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise InvalidValueError(f"ERD seed must be an int, got {seed!r}")
-        self.num_hidden, self.num_layers = int(num_hidden), int(num_layers)
-        self.encoder_sizes = tuple(int(v) for v in encoder_sizes)
-        self.decoder_sizes = tuple(int(v) for v in decoder_sizes)
-        self.window, self.batch_size, self.num_steps = int(window), int(batch_size), int(num_steps)
-        self.learning_rate, self.clip_norm, self.noise_std = float(learning_rate), float(clip_norm), float(noise_std)
-        self.seed_length, self.num_seed_windows, self.seed = int(seed_length), int(num_seed_windows), int(seed)
+        self._use_config(ERDConfig(**{k: v for k, v in locals().items() if k != "self"}))
         self.net: ERDNet | None = None
         self.seed_windows: np.ndarray | None = None
         self.frame_mean: np.ndarray | None = None
-        self.info: FitInfo | None = None
+        self.info = None
         self._fitted = False
 
     # ------------------------------------------------------------------ config / state
-
-    def _config(self) -> dict:
-        return dict(num_hidden=self.num_hidden, num_layers=self.num_layers, encoder_sizes=list(self.encoder_sizes),
-                    decoder_sizes=list(self.decoder_sizes), window=self.window, batch_size=self.batch_size,
-                    num_steps=self.num_steps, learning_rate=self.learning_rate, clip_norm=self.clip_norm,
-                    noise_std=self.noise_std, seed_length=self.seed_length,
-                    num_seed_windows=self.num_seed_windows, seed=self.seed)
 
     def _state_arrays(self) -> dict:
         leaves = jax.tree_util.tree_leaves(self.net)
@@ -335,8 +311,8 @@ class ERD(Baseline):
         self.net = net
         self.frame_mean = np.mean(np.concatenate(seqs), axis=0)
         self.seed_windows = choose_seed_windows(seqs, self.seed_length, self.num_seed_windows, rng)
-        self.info = FitInfo(loss=losses, seconds=timer() - start, num_iters=self.num_steps,
-                            extra={"window": int(length), "num_windows": int(starts.shape[0])})
+        self.info = self._fit_info(losses, self.num_steps, timer() - start,
+                                   details={"window": int(length), "num_windows": int(starts.shape[0])})
         self._fitted = True
         return self
 

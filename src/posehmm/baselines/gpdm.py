@@ -36,7 +36,6 @@ dynamics :math:`z_{t+1}=\\mu_X(z_t)` from a training latent (optionally adding t
 
 from __future__ import annotations
 
-import math
 from functools import partial
 from typing import NamedTuple
 
@@ -48,8 +47,9 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 
 from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
+from ..configs.baselines import GPDMConfig
 from ..registry import register_kind
-from .common import (Baseline, FitInfo, blas_single_thread, check_reconstruct_inputs, check_sample_args,
+from .common import (Baseline, blas_single_thread, check_reconstruct_inputs, check_sample_args,
                      check_sequences, float_dtype, host_rng, timer)
 
 __all__ = ["GPDM", "GPDMParams", "neg_log_posterior", "sequence_pairs"]
@@ -235,34 +235,16 @@ class GPDM(Baseline):
 
     def __init__(self, latent_dim: int = 3, *, num_iters: int = 300, recon_iters: int = 200, max_frames: int = 600,
                  dynamics_weight: float | None = None, jitter: float | None = None, seed: int = 0):
-        for name, v in (("latent_dim", latent_dim), ("num_iters", num_iters), ("recon_iters", recon_iters),
-                        ("max_frames", max_frames)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidValueError(f"GPDM {name} must be a positive int, got {v!r}")
-        for name, v in (("dynamics_weight", dynamics_weight), ("jitter", jitter)):
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise InvalidValueError(f"GPDM {name} must be None or a finite number >= 0, got {v!r}")
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise InvalidValueError(f"GPDM seed must be an int, got {seed!r}")
-        self.latent_dim, self.num_iters, self.recon_iters = int(latent_dim), int(num_iters), int(recon_iters)
-        self.max_frames = int(max_frames)
-        self.dynamics_weight = None if dynamics_weight is None else float(dynamics_weight)
-        self.jitter = None if jitter is None else float(jitter)
-        self.seed = int(seed)
+        self._use_config(GPDMConfig(**{k: v for k, v in locals().items() if k != "self"}))
         self.params: GPDMParams | None = None
         self.y: np.ndarray | None = None
         self.y_mean: np.ndarray | None = None
         self.lengths: np.ndarray | None = None
-        self.info: FitInfo | None = None
+        self.info = None
         self._pred: _Predictor | None = None
         self._fitted = False
 
     # ------------------------------------------------------------------ config / state
-
-    def _config(self) -> dict:
-        return dict(latent_dim=self.latent_dim, num_iters=self.num_iters, recon_iters=self.recon_iters,
-                    max_frames=self.max_frames, dynamics_weight=self.dynamics_weight, jitter=self.jitter,
-                    seed=self.seed)
 
     def _state_arrays(self) -> dict:
         return {"latents": np.asarray(self.params.latents), "log_obs": np.asarray(self.params.log_obs),
@@ -362,8 +344,8 @@ class GPDM(Baseline):
         self.params = _unflatten(jnp.asarray(res.x, dtype), n, d)
         self.y, self.y_mean, self.lengths = y, y_mean, lengths
         self._pred = None
-        self.info = FitInfo(loss=np.asarray(losses), seconds=timer() - start, num_iters=int(res.nit),
-                            extra={"message": str(res.message), "num_frames": int(n),
+        self.info = self._fit_info(np.asarray(losses), int(res.nit), timer() - start,
+                                   details={"message": str(res.message), "num_frames": int(n),
                                    "frames_in_data": int(total)})
         self._fitted = True
         return self

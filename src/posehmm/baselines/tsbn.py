@@ -36,8 +36,9 @@ import optax
 from .._progress import progress_bar
 from ..errors import InvalidValueError, ModelFileError
 from ..hmm.batch import pad_batch
+from ..configs.baselines import TSBNConfig
 from ..registry import register_kind
-from .common import Baseline, FitInfo, as_key, check_sample_args, check_sequences, float_dtype, timer
+from .common import Baseline, as_key, check_sample_args, check_sequences, float_dtype, timer
 
 __all__ = ["TSBN", "TSBNParams", "init_params", "log_weights", "exact_bound", "exact_log_likelihood"]
 
@@ -262,34 +263,13 @@ class TSBN(Baseline):
     def __init__(self, num_hidden: int = 100, *, num_epochs: int = 300, batch_size: int = 16, num_samples: int = 4,
                  learning_rate: float = 3e-3, clip: float = 10.0, init_scale: float = 0.01, num_meanfield: int = 20,
                  num_bound_samples: int = 64, seed: int = 0):
-        for name, v in (("num_hidden", num_hidden), ("num_epochs", num_epochs), ("batch_size", batch_size),
-                        ("num_meanfield", num_meanfield), ("num_bound_samples", num_bound_samples)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidValueError(f"TSBN {name} must be a positive int, got {v!r}")
-        if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)) or num_samples < 2:
-            raise InvalidValueError(f"TSBN num_samples must be an int >= 2 (the baseline needs other paths), "
-                                    f"got {num_samples!r}")
-        for name, v in (("learning_rate", learning_rate), ("clip", clip), ("init_scale", init_scale)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InvalidValueError(f"TSBN {name} must be a positive finite number, got {v!r}")
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise InvalidValueError(f"TSBN seed must be an int, got {seed!r}")
-        self.num_hidden, self.num_epochs, self.batch_size = int(num_hidden), int(num_epochs), int(batch_size)
-        self.num_samples, self.learning_rate, self.clip = int(num_samples), float(learning_rate), float(clip)
-        self.init_scale, self.num_meanfield = float(init_scale), int(num_meanfield)
-        self.num_bound_samples, self.seed = int(num_bound_samples), int(seed)
+        self._use_config(TSBNConfig(**{k: v for k, v in locals().items() if k != "self"}))
         self.params: TSBNParams | None = None
         self.frame_mean: np.ndarray | None = None
-        self.info: FitInfo | None = None
+        self.info = None
         self._fitted = False
 
     # ------------------------------------------------------------------ config / state
-
-    def _config(self) -> dict:
-        return dict(num_hidden=self.num_hidden, num_epochs=self.num_epochs, batch_size=self.batch_size,
-                    num_samples=self.num_samples, learning_rate=self.learning_rate, clip=self.clip,
-                    init_scale=self.init_scale, num_meanfield=self.num_meanfield,
-                    num_bound_samples=self.num_bound_samples, seed=self.seed)
 
     def _state_arrays(self) -> dict:
         return {**{f"param_{k}": np.asarray(v) for k, v in self.params._asdict().items()},
@@ -356,8 +336,8 @@ class TSBN(Baseline):
         self.params = params
         self.frame_mean = np.mean(np.concatenate(seqs), axis=0)
         # FitInfo.loss is minimised by convention: the negative per-frame bound
-        self.info = FitInfo(loss=-bounds, seconds=timer() - start, num_iters=self.num_epochs,
-                            extra={"objective": "negative variational bound per frame"})
+        self.info = self._fit_info(-bounds, self.num_epochs, timer() - start,
+                                   details={"objective": "negative variational bound per frame"})
         self._fitted = True
         return self
 

@@ -67,6 +67,57 @@ def odd_int(text: str) -> int:
     return _number(int, text, lambda v: v >= 1 and v % 2 == 1, "an odd integer >= 1")
 
 
+def _limits(low, high, low_open: bool) -> str:
+    parts = [] if low is None else [f"{'>' if low_open else '>='} {low:g}" if isinstance(low, float) else
+                                    f"{'>' if low_open else '>='} {low}"]
+    if high is not None:
+        parts.append(f"<= {high:g}" if isinstance(high, float) else f"<= {high}")
+    return " and ".join(parts)
+
+
+def bounded_type(bounds):
+    """argparse ``type`` (and ``choices``) for a config field's :class:`~posehmm.configs.fields.Bounds`:
+    ``{"type": ...}`` or ``{"choices": ...}`` or ``{"action": "store_true"}``, messages in the
+    dialect of the types above (``"must be >= 1"``)."""
+    kind = bounds.kind
+    if kind == "bool":
+        return {"action": "store_true"}
+    if kind == "str":
+        return {"choices": bounds.choices} if bounds.choices else {"type": str}
+    if kind == "strs":
+        allowed = bounds.choices or ()
+
+        def parse_list(text: str) -> tuple[str, ...]:
+            names = tuple(t.strip() for t in text.split(",") if t.strip())
+            if not names or (allowed and any(n not in allowed for n in names)):
+                raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(allowed)}, got {text!r}")
+            return names
+
+        parse_list.__name__ = "comma-separated list"
+        return {"type": parse_list}
+    number = int if kind == "int" else float
+    limits = _limits(bounds.low, bounds.high, bounds.low_open)
+
+    def ok(v) -> bool:
+        if number is float and not v < float("inf") or v != v:
+            return False
+        if bounds.low is not None and (v <= bounds.low if bounds.low_open else v < bounds.low):
+            return False
+        if bounds.high is not None and v > bounds.high:
+            return False
+        return not (bounds.odd and v % 2 == 0)
+
+    what = ("an odd integer " if bounds.odd else "") + (limits or ("a finite number" if number is float else "an integer"))
+    if number is float and bounds.low == 0 and not bounds.low_open:
+        what = "a finite number " + what
+
+    def parse(text: str):
+        return _number(number, text, ok, what)
+
+    parse.__name__ = f"{number.__name__} {limits}".strip()
+    return {"type": parse}
+
+
 def add_json(parser, what: str = "the result") -> None:
     """``--json [OUT]``: bare or ``-`` prints JSON on stdout, a ``.json`` path writes a file."""
     parser.add_argument("--json", nargs="?", const="-", default=None, metavar="OUT",

@@ -13,22 +13,43 @@ from pathlib import Path
 
 from .. import registry
 from ._common import DEMO, load_motions, report
-from ._options import (POLICY, add_force, add_json, add_quiet, check_json_output, check_output, int_at_least,
-                       non_negative_float, odd_int, positive_float)
+from ._options import (POLICY, add_force, add_json, add_quiet, bounded_type, check_json_output, check_output,
+                       int_at_least, positive_float)
 
-ADVERSARIAL_FLAGS = ("--discriminator", "--epochs", "--resume", "--log-dir", "--anchor", "--learn", "--smoothing",
-                     "--learning-rate", "--compare")
-LEARNABLE = ("pi", "sigma", "eta", "mu0", "s0")          # posehmm.learn.adversarial.LEARNABLE (not imported: --help stays fast)
+def kind_flags() -> dict[str, tuple[str, object, object, list[str]]]:
+    """``{flag: (field, Flag, Bounds, kinds)}``: every flag the kinds' configuration fields declare
+    (:mod:`posehmm.configs`), with the kinds that take it, in registry order."""
+    import dataclasses
+
+    from ..configs import fields
+
+    out: dict[str, tuple] = {}
+    for kind in registry.kinds():
+        for cls in registry.config_classes(kind):
+            for f in dataclasses.fields(cls):
+                fl = fields.flag(f)
+                if fl is None:
+                    continue
+                entry = out.setdefault(fl.name, (f.name, fl, fl.bounds or fields.bounds(f), []))
+                if kind not in entry[3]:
+                    entry[3].append(kind)
+    return out
 
 
-def _learn_list(text: str) -> tuple[str, ...]:
-    import argparse
+def _default(kind: str, field: str):
+    """The default of a kind's config field."""
+    for cls in registry.config_classes(kind):
+        if field in cls.__dataclass_fields__:
+            return cls.__dataclass_fields__[field].default
+    return "?"
 
-    names = tuple(t.strip() for t in text.split(",") if t.strip())
-    bad = [n for n in names if n not in LEARNABLE]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(LEARNABLE)}, got {text!r}")
-    return names
+
+def _for_kinds(kinds: list[str]) -> str:
+    """``"hmm, hhmm-m, hhmm-a"``, or ``"--method adversarial (hhmm-a)"`` for one kind."""
+    if len(kinds) > 1:
+        return ", ".join(kinds)
+    entry = registry.info(kinds[0])
+    return f"--method {entry.aliases[0]} ({entry.name})" if entry.aliases else f"--method {entry.name}"
 
 
 def register(sub) -> None:
@@ -41,46 +62,28 @@ def register(sub) -> None:
     f.add_argument("--asf", help="ASF skeleton for AMC files")
     f.add_argument("--method", default="hhmm-m", choices=registry.spellings(), metavar="KIND",
                    help=f"model kind (default hhmm-m). {kinds}. Aliases: ml = hhmm-m, adversarial = hhmm-a")
-    f.add_argument("--discriminator", choices=("hmm", "cnn"), default=None,
-                   help="hhmm-a: HMM-pair (default) or temporal-CNN discriminator")
-    f.add_argument("--epochs", type=int_at_least(1), default=None, help="hhmm-a: training epochs (default 120)")
+    for name, (dest, fl, bounds, kinds) in kind_flags().items():
+        spec = bounded_type(bounds)
+        if fl.metavar and "action" not in spec:
+            spec["metavar"] = fl.metavar
+        f.add_argument(name, dest=dest, default=None, help=f"{', '.join(kinds)}: {fl.help}", **spec)
+    checkpointing = [k for k in registry.kinds() if registry.info(k).checkpoints]
     f.add_argument("--resume", action="store_true",
-                   help="hhmm-a: continue from the checkpoint MODEL.checkpoint/ (written every epoch; kept "
-                        "when a run is interrupted) and replace MODEL")
+                   help=f"{', '.join(checkpointing)}: continue from the checkpoint MODEL.checkpoint/ (written every "
+                        "epoch; kept when a run is interrupted) and replace MODEL")
     f.add_argument("--log-dir", default=None, metavar="DIR",
-                   help="hhmm-a: write the training log there, adversarial_log.json (config, per-epoch losses, "
-                        "D accuracy, gradient norms, the hyperparameters' distance from the HHMM-M start, "
-                        "generated-sample statistics against the data, velocity spectra) and adversarial_log.png "
-                        "(its curves); a new or empty folder, or --force")
-    f.add_argument("--learning-rate", type=positive_float, default=None, metavar="LR",
-                   help="hhmm-a: learning rate of the generator and of the HMM-pair discriminator (default 0.05, "
-                        "method.md §3.2; the CNN discriminator has its own)")
-    f.add_argument("--anchor", type=non_negative_float, default=None, metavar="LAMBDA",
-                   help="hhmm-a: weight of a quadratic pull of the hyperparameters towards the HHMM-M start "
-                        "(default 0: none; docs/adversarial.md)")
-    f.add_argument("--learn", type=_learn_list, default=None, metavar="LIST",
-                   help=f"hhmm-a: the parameters the adversarial phase moves, comma-separated from "
-                        f"{','.join(LEARNABLE)} (default all)")
-    f.add_argument("--smoothing", type=odd_int, default=None, metavar="K",
-                   help="hhmm-a: the discriminator sees real and generated sequences through a K-frame moving "
-                        "average (odd; default 1 = as they are)")
-    f.add_argument("--compare", choices=("frames", "mean_path"), default=None,
-                   help="hhmm-a: what of a generated sequence the discriminator judges: its sampled frames "
-                        "(default, method.md §3.2) or its noise-free state-mean path")
+                   help=f"{', '.join(checkpointing)}: write the training log there, adversarial_log.json (config, "
+                        "per-epoch losses, D accuracy, gradient norms, the hyperparameters' distance from the HHMM-M "
+                        "start, generated-sample statistics against the data, velocity spectra) and "
+                        "adversarial_log.png (its curves); a new or empty folder, or --force")
     f.add_argument("--states", type=int_at_least(2), default=10,
-                   help="number of hidden states Q, >= 2 (default 10; hmm, hhmm-m, hhmm-a; the baselines have "
-                        "their own size: --size)")
+                   help=f"number of hidden states Q, >= 2 (default 10; "
+                        f"{', '.join(k for k in registry.kinds() if registry.info(k).uses_states)}; the baselines "
+                        f"have their own size: --size)")
+    sized = [k for k in registry.kinds() if not registry.info(k).uses_states]
     f.add_argument("--size", type=int_at_least(1), default=None, metavar="N",
-                   help="baselines: hidden units of crbm (default 100), erd (128) and tsbn (100); latent "
-                        "dimensions of gpdm (3)")
-    f.add_argument("--centre", action="store_true",
-                   help="hmm, hhmm-m, hhmm-a: centre every sequence on its observed mean before fitting, scoring and "
-                        "imputing (the mean is added back to imputations; samples stay in the centred coordinates): "
-                        "carries a model over to subjects it was not trained on (docs/cross_subject.md). Default "
-                        "off: Algorithm 1 as the paper states it")
-    f.add_argument("--scale-floor", type=positive_float, default=None, metavar="S",
-                   help="with --centre, also divide each channel by max(its observed std, S) per sequence "
-                        "(z-units; 1 is a good start)")
+                   help="the size of a baseline: " + "; ".join(f"{k}: {registry.info(k).size} (default "
+                                                               f"{_default(k, registry.info(k).size)})" for k in sized))
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write (.npz)")
     f.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the initialisation (default 0)")
     f.add_argument("--fps", type=positive_float, default=30.0, help="model frame rate after downsampling (default 30)")
@@ -92,33 +95,38 @@ def register(sub) -> None:
     f.set_defaults(func=run_fit, x64=True)
 
 
-SIZE_OPTION = {"crbm": "num_hidden", "erd": "num_hidden", "tsbn": "num_hidden", "gpdm": "latent_dim"}
-"""The constructor argument ``--size`` sets, per baseline kind."""
-
-
 def _kind_options(args, kind: str, out: Path) -> dict:
-    """Constructor arguments of the kind beyond ``num_states`` and ``seed`` (hhmm-a's flags, a baseline's size)."""
+    """Constructor arguments of the kind beyond its size and ``seed``, from the flags its configs
+    declare (:func:`kind_flags`); a flag of another kind is an error naming the kinds that take it."""
     from ..errors import InvalidValueError
 
+    entry = registry.info(kind)
+    options: dict = {}
     if args.size is not None:
-        if kind not in SIZE_OPTION:
-            raise InvalidValueError(f"--size: only for the baselines {', '.join(SIZE_OPTION)}; {kind} uses --states")
-        size = {SIZE_OPTION[kind]: args.size}
-    else:
-        size = {}
-
-    values = (args.discriminator, args.epochs, args.resume or None, args.log_dir, args.anchor, args.learn,
-              args.smoothing, args.learning_rate, args.compare)
-    given = [flag for flag, v in zip(ADVERSARIAL_FLAGS, values) if v is not None]
-    if kind != "hhmm-a":
-        if given:
-            raise InvalidValueError(f"{', '.join(given)}: only for --method adversarial (hhmm-a)")
-        return size
-    options = {"discriminator": args.discriminator or "hmm", "epochs": 120 if args.epochs is None else args.epochs,
-               "resume": args.resume, "checkpoint_dir": str(out.with_name(out.name + ".checkpoint"))}
-    for name in ("anchor", "learn", "smoothing", "learning_rate", "compare"):
-        if getattr(args, name) is not None:
-            options[name] = getattr(args, name)
+        if entry.uses_states:
+            sized = [k for k in registry.kinds() if not registry.info(k).uses_states]
+            raise InvalidValueError(f"--size: only for the baselines {', '.join(sized)}; {kind} uses --states")
+        options[entry.size] = args.size
+    if args.scale_floor is not None and not args.centre:
+        raise InvalidValueError("--scale-floor: only with --centre")
+    refused: dict[str, list[str]] = {}
+    for name, (dest, _, _, kinds) in kind_flags().items():
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        if kind in kinds:
+            options[dest] = value
+        else:
+            refused.setdefault(_for_kinds(kinds), []).append(name)
+    checkpointing = [k for k in registry.kinds() if registry.info(k).checkpoints]
+    for name, given in (("--resume", args.resume), ("--log-dir", args.log_dir is not None)):
+        if given and not entry.checkpoints:
+            refused.setdefault(_for_kinds(checkpointing), []).append(name)
+    if refused:
+        where, names = next(iter(refused.items()))
+        raise InvalidValueError(f"{', '.join(names)}: only for {where}, not {kind}")
+    if entry.checkpoints:
+        options.update(resume=args.resume, checkpoint_dir=str(out.with_name(out.name + ".checkpoint")))
     return options
 
 
@@ -152,14 +160,6 @@ def run_fit(args) -> int:
         if here == ckpt or ckpt.is_relative_to(here) or here.is_relative_to(ckpt):
             raise InvalidValueError(f"--log-dir {log_dir} overlaps the checkpoint folder {options['checkpoint_dir']} "
                                     "that --resume needs; choose another folder")
-    if args.scale_floor is not None and not args.centre:
-        raise InvalidValueError("--scale-floor: only with --centre")
-    if args.centre:
-        if not registry.model_class(kind).per_sequence_transform:
-            supported = [k for k in registry.kinds() if registry.model_class(k).per_sequence_transform]
-            raise InvalidValueError(f"--centre: only for {', '.join(supported)}, not {kind}")
-        options["centre"] = True
-        options["scale_floor"] = args.scale_floor or 0.0
     if args.resume:
         from ..learn.adversarial import CHECKPOINT_NAME
 
@@ -205,8 +205,8 @@ def run_fit(args) -> int:
     if log_dir is not None:
         _write_log(log_dir, details.log(), f"HHMM-A, Q={args.states}, seed {args.seed}")
         summary["log_dir"] = str(log_dir)
-    size = f"Q={args.states}" if registry.info(kind).uses_states else \
-        f"{SIZE_OPTION.get(kind, 'size')}={getattr(model, SIZE_OPTION.get(kind, ''), '?')}"
+    size_name = registry.info(kind).size
+    size = f"Q={args.states}" if registry.info(kind).uses_states else f"{size_name}={getattr(model, size_name, '?')}"
     report(args.json, summary, f"fitted {model.kind} ({size}) on {len(seqs)} sequences / {total} frames, "
                                f"D={seqs[0].shape[1]}: {info['iterations']} iterations, objective "
                                f"{info['objective']:.6g}, {info['seconds']:.1f} s -> {out}")

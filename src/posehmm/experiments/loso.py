@@ -121,7 +121,7 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
     """
     from ..data.preprocess import Pipeline
     from ..datasets import load_cmu, resolve_root
-    from .reproduce import fit_method
+    from .reproduce import fit_method, kind_options
 
     require_x64("run_loso")
     cfg = config or LosoConfig()
@@ -155,14 +155,15 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                 f"same-subject {', '.join(fold.same_subject) or '-'} ({len(tests['same_subject'])}), "
                 f"cross-subject {', '.join(fold.cross_subject)} ({len(tests['cross_subject'])})")
             variants = [(m, t) for m in cfg.methods for t in cfg.transforms
-                        if t == "none" or registry.model_class(m).per_sequence_transform]
+                        if t == "none" or registry.takes(m, "centre")]
             for method, transform in variants:
                 for seed in cfg.seeds:
                     t0 = time.perf_counter()
-                    model = fit_method(method, cfg.num_states, train, seed, adversarial_epochs=cfg.adversarial_epochs,
+                    options = kind_options(method, adversarial_epochs=cfg.adversarial_epochs,
+                                           adversarial_options=cfg.adversarial_options)
+                    model = fit_method(method, cfg.num_states, train, seed, options=options,
                                        centre=transform != "none",
-                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0,
-                                       adversarial_options=cfg.adversarial_options)
+                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
                     name = method if transform == "none" else f"{method}+{transform}"
                     rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
                            "fit_seconds": time.perf_counter() - t0, "parts": {}}
@@ -274,7 +275,7 @@ def summarise(runs: list[dict]) -> dict:
 def loso_tables(results: dict) -> str:
     """Markdown: per action, one row per method and test group, PCC / MSE / rmse_deg / constant
     tracks for each body part and their mean."""
-    from .reproduce import label
+    from .tables import label
 
     lines = ["# posehmm leave-one-subject-out", "",
              "Train on all subjects but one; test on the held-out subject (cross-subject) and on held-out "

@@ -21,9 +21,6 @@ windows apart, scored from the same imputations.
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,7 +31,9 @@ import numpy as np
 from .. import registry
 from ..errors import InvalidValueError
 from ..runtime import require_x64
+from .figures import FIGURE_FORMATS, animate_samples, fig1
 from .protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe, reconstruct_hidden
+from .tables import HIDE_PARTS, PAPER, baseline_kinds, build_tables, label, mean_std, write_outputs
 
 __all__ = ["SPLITS", "PAPER", "ReproduceConfig", "reproduce", "fit_method"]
 
@@ -59,39 +58,10 @@ SPLITS: dict[str, Split] = {
     "jumping_jacks": Split("jumping_jacks", ("13_29", "13_30"), ("14_14",), cross_subject=("14_14",)),
 }
 
-# Supplement Tables 1 and 3 (CMU), verbatim.
-PAPER = {
-    "pcc": {"walking": {"hmm": 0.5108, "gpdm": 0.7018, "erd": 0.5988, "tsbn": 0.7991, "hhmm-m": 0.7327, "hhmm-a": 0.8520},
-            "running": {"hmm": 0.4291, "gpdm": 0.6811, "erd": 0.5716, "tsbn": 0.6735, "hhmm-m": 0.6472, "hhmm-a": 0.7576},
-            "boxing": {"hmm": 0.2948, "gpdm": 0.7089, "erd": 0.8343, "tsbn": 0.8675, "hhmm-m": 0.6912, "hhmm-a": 0.8413}},
-    "mse": {"walking": {"hmm": 0.9233, "gpdm": 0.1470, "erd": 0.6050, "tsbn": 0.1846, "hhmm-m": 0.1690, "hhmm-a": 0.1037},
-            "running": {"hmm": 1.2206, "gpdm": 0.3723, "erd": 0.8448, "tsbn": 0.5181, "hhmm-m": 0.5061, "hhmm-a": 0.3153},
-            "boxing": {"hmm": 1.0714, "gpdm": 0.2071, "erd": 0.2474, "tsbn": 0.1259, "hhmm-m": 0.2719, "hhmm-a": 0.1476}},
-    "ssim": {"running": {"crbm": 0.8295, "erd": 0.3959, "tsbn": 0.3390, "hhmm-m": 0.4367, "hhmm-a": 0.2326, "training": 0.0931},
-             "walking": {"crbm": 0.8276, "erd": 0.1921, "tsbn": 0.1342, "hhmm-m": 0.3516, "hhmm-a": 0.2114, "training": 0.0778},
-             "boxing": {"crbm": 0.4735, "erd": 0.1301, "tsbn": 0.1804, "hhmm-m": 0.2562, "hhmm-a": 0.1087, "training": 0.0657}},
-}
-
-# Labels of the rows only the paper has; every model kind's label comes from the registry.
-PAPER_LABELS = {"tsbn": "TSBN", "training": "Training"}
-HIDE_PARTS = ("left_leg", "right_arm")
-
-
-def label(method: str) -> str:
-    """The table label of a model kind (the registry's), of a paper-only row, or of a kind with
-    per-sequence centring (``"hhmm-m+centre"``)."""
-    if method.endswith("+centre"):
-        return label(method[: -len("+centre")]) + " + centring"
-    if method.endswith("+standardise"):
-        return label(method[: -len("+standardise")]) + " + standardising"
-    return PAPER_LABELS.get(method) or registry.info(method).label
-
-
-def baseline_kinds() -> tuple[str, ...]:
-    """The registered kinds without a number of states (the comparison baselines)."""
-    return tuple(k for k in registry.kinds() if not registry.info(k).uses_states)
-# Column order of the tables: ours first, then every method the paper reports for that metric.
-PAPER_ORDER = ("hmm", "gpdm", "erd", "tsbn", "crbm", "hhmm-m", "hhmm-a", "training")
+FIGURE_METHOD = "hhmm-m"
+"""The method whose reconstructions the figures show (the paper's maximum-likelihood HHMM)."""
+ANIMATION_PREFERENCE = ("hhmm-a", "hhmm-m", "hmm")
+"""The method whose samples are animated: the first of these that ran."""
 
 
 @dataclass
@@ -135,13 +105,7 @@ class ReproduceConfig:
                 raise InvalidValueError(f"baseline_options: unknown baseline {m!r}; choose from {', '.join(baseline_kinds())}")
             if not isinstance(opts, dict):
                 raise InvalidValueError(f"baseline_options[{m!r}] must be a dict of constructor arguments")
-            import inspect
-
-            allowed = set(inspect.signature(registry.model_class(m)).parameters) - {"seed"}
-            unknown = sorted(set(opts) - allowed)
-            if unknown:
-                raise InvalidValueError(f"baseline_options[{m!r}]: unknown argument(s) {', '.join(unknown)}; "
-                                        f"{m} takes {', '.join(sorted(allowed))}")
+            registry.check_options(m, opts, what="argument")
         if self.adversarial_epochs < 1:
             raise InvalidValueError(f"adversarial epochs must be >= 1, got {self.adversarial_epochs}")
         if self.window < 7 or self.train_stride < 1 or self.test_stride < 1:
@@ -222,34 +186,44 @@ def load_action(split: Split, root: Path, window: int, train_stride: int, test_s
 # ------------------------------------------------------------------------------------------ methods
 
 
-# Baselines trained in float32 (neural networks, CD learning); GPDM's GP algebra stays float64.
-_FLOAT32_BASELINES = ("crbm", "erd", "tsbn")
+def kind_options(method: str, *, baseline_options: dict | None = None, adversarial_epochs: int | None = None,
+                 adversarial_options: dict | None = None) -> dict:
+    """The constructor options a protocol passes to a kind: ``baseline_options[kind]``, and, for a
+    kind with an adversarial stage (an :class:`~posehmm.configs.adversarial.AdversarialConfig`
+    among its configs), ``epochs`` and ``adversarial_options``."""
+    from ..configs.adversarial import AdversarialConfig
+
+    kind = registry.canonical(method)
+    options = dict((baseline_options or {}).get(kind, {}))
+    if AdversarialConfig in registry.config_classes(kind):
+        if adversarial_epochs is not None:
+            options["epochs"] = int(adversarial_epochs)
+        options.update(adversarial_options or {})
+    return options
 
 
-def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *,
-               adversarial_epochs: int = 30, init_model=None, baseline_options: dict | None = None,
-               centre: bool = False, scale_floor: float = 0.0, adversarial_options: dict | None = None):
+def fit_method(method: str, num_states: int, train: Sequence[np.ndarray], seed: int, *, init_model=None,
+               options: dict | None = None, centre: bool = False, scale_floor: float = 0.0):
     """Train one model kind (:mod:`posehmm.registry`) on model-space windows; returns the fitted model.
 
-    ``num_states`` is ignored by the baselines; ``baseline_options`` are keyword arguments of the
-    baseline's constructor (e.g. ``{"num_steps": 500}`` for ERD); ``init_model`` is the fitted
-    HHMM-M an HHMM-A run starts from (else it fits its own); ``centre`` and ``scale_floor`` are the
-    HMM family's per-sequence transform options; ``adversarial_options`` are extra
-    :class:`~posehmm.learn.adversarial.AdversarialConfig` fields for HHMM-A.
+    The windows are cast to the kind's dtype (:attr:`~posehmm.registry.KindInfo.dtype`);
+    ``num_states`` sizes the HMM family (the baselines keep their size unless ``options`` sets it);
+    ``options`` are constructor arguments of the kind (checked against its config's bounds; see
+    :func:`kind_options`); ``init_model`` is the fitted model of the kind this one starts from
+    (:attr:`~posehmm.registry.KindInfo.starts_from`; else it fits its own); ``centre`` and
+    ``scale_floor`` are the per-sequence transform options of the kinds that take them.
     """
     kind = registry.canonical(method)
-    options = {"centre": True, "scale_floor": float(scale_floor)} if centre else {}
-    if centre and not registry.model_class(kind).per_sequence_transform:
-        raise InvalidValueError(f"centre: not supported by {kind}")
-    if kind == "hhmm-a":
-        model = registry.create(kind, num_states=num_states, seed=seed, epochs=adversarial_epochs, **options,
-                                **(adversarial_options or {}))
-        return model.fit(list(train), init=init_model)
-    if registry.info(kind).uses_states:
-        return registry.create(kind, num_states=num_states, seed=seed, **options).fit(train)
-    model = registry.create(kind, num_states=num_states, seed=seed, **(baseline_options or {}))
-    dtype = np.float32 if kind in _FLOAT32_BASELINES else np.float64
-    return model.fit([np.asarray(w, dtype) for w in train], progress=False)
+    entry = registry.info(kind)
+    options = dict(options or {})
+    if centre:
+        if not registry.takes(kind, "centre"):
+            raise InvalidValueError(f"centre: not supported by {kind}")
+        options.update(centre=True, scale_floor=float(scale_floor))
+    model = registry.create(kind, num_states=num_states, seed=seed, **registry.check_options(kind, options))
+    data = [np.asarray(w, np.dtype(entry.dtype)) for w in train]
+    start = {"init": init_model} if entry.starts_from is not None else {}
+    return model.fit(data, progress=False, **start)
 
 
 def _recon(model, test, groups, subsets: dict[str, list[int]] | None = None) -> dict:
@@ -283,100 +257,6 @@ def _strip(rec: dict) -> dict:
     return {k: (_strip(v) if k == "subsets" else
                 {kk: vv for kk, vv in v.items() if kk != "per_sequence"} if isinstance(v, dict) else v)
             for k, v in rec.items()}
-
-
-# ------------------------------------------------------------------------------------------- tables
-
-
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and population std of the finite values (std NaN when fewer than two: no spread to show)."""
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
-    if v.size == 0:
-        return float("nan"), float("nan")
-    return float(v.mean()), (float(v.std()) if v.size > 1 else float("nan"))
-
-
-def _fmt(m: float, s: float | None = None) -> str:
-    if not np.isfinite(m):
-        return "–"
-    return f"{m:.4f}" if s is None or not np.isfinite(s) else f"{m:.4f} ± {s:.4f}"
-
-
-def _paper_methods(metric: str, actions: Sequence[str]) -> list[str]:
-    """Methods the paper reports for ``metric`` on any of ``actions``, in :data:`PAPER_ORDER`."""
-    have = {m for a in actions for m in PAPER[metric].get(a, {})}
-    return [m for m in PAPER_ORDER if m in have]
-
-
-def _paper_cell(metric: str, action: str, method: str) -> str:
-    p = PAPER[metric].get(action, {}).get(method)
-    return f"{p:.4f}" if p is not None else "–"
-
-
-def build_tables(results: dict) -> dict[str, list[list[str]]]:
-    """Tables 1 (PCC, MSE), 1b (same- vs cross-subject) and 3 (SSIM) as rows of strings: ours as
-    mean ± std over seeds with the paper's number in brackets, then the paper's numbers for the
-    methods that did not run."""
-    tables: dict[str, list[list[str]]] = {}
-    actions = list(results["actions"])
-    methods = list(results["config"]["methods"])
-
-    def ours(metric, a, m, key):
-        res = results["actions"][a]["table"]
-        if m not in res:
-            return "–"
-        cell = _fmt(*res[m][key])
-        p = PAPER[metric].get(a, {}).get(m)
-        return cell if p is None else f"{cell} [{p:.4f}]"
-
-    for metric in ("pcc", "mse"):
-        paper = [m for m in _paper_methods(metric, actions) if m not in methods]
-        head = ["action"] + [f"{label(m)} (ours [paper])" for m in methods] + \
-               [f"{label(m)} (paper)" for m in paper]
-        rows = [head]
-        for a in actions:
-            row = [a] + [ours(metric, a, m, metric) for m in methods]
-            rows.append(row + [_paper_cell(metric, a, m) for m in paper])
-        tables[f"table1_{metric}"] = rows
-    head = ["action", "test windows"] + [f"{label(m)} PCC / MSE" for m in methods]
-    rows = [head]
-    for a in actions:
-        act = results["actions"][a]
-        for name, n in (("same_subject", act["num_test"] - act["num_cross_subject"]),
-                        ("cross_subject", act["num_cross_subject"])):
-            if not n or not any(f"{name}_pcc" in act["table"].get(m, {}) for m in methods):
-                continue
-            row = [f"{a} ({name.replace('_', '-')})", str(n)]
-            for m in methods:
-                e = act["table"].get(m, {})
-                row.append(f"{_fmt(e[f'{name}_pcc'][0])} / {_fmt(e[f'{name}_mse'][0])}" if f"{name}_pcc" in e else "–")
-            rows.append(row)
-    if len(rows) > 1:
-        tables["table1_subjects"] = rows
-    paper = [m for m in _paper_methods("ssim", actions) if m not in methods]
-    head = ["action"] + [f"{label(m)} (ours [paper])" for m in methods] + ["Training (ours)"] + \
-           [f"{label(m)} (paper)" for m in paper if m != "training"] + ["Training (paper)"]
-    rows = [head]
-    for a in actions:
-        row = [a] + [ours("ssim", a, m, "ssim_vs_generated") for m in methods]
-        row.append(_fmt(results["actions"][a]["ssim_training"]))
-        row += [_paper_cell("ssim", a, m) for m in paper if m != "training"]
-        row.append(_paper_cell("ssim", a, "training"))
-        rows.append(row)
-    tables["table3_ssim"] = rows
-    return tables
-
-
-def _markdown(rows: list[list[str]]) -> str:
-    out = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
-    out += ["| " + " | ".join(r) + " |" for r in rows[1:]]
-    return "\n".join(out)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    from .._files import atomic_write
-
-    atomic_write(path, lambda f: f.write(data))
 
 
 # ------------------------------------------------------------------------------------------- driver
@@ -420,7 +300,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
 
     act["ssim_training"] = float(ssim_training(reference))
     q_values = sorted(set(cfg.states) | {table_q})
-    animated = next((m for m in ("hhmm-a", "hhmm-m", "hmm") if m in cfg.methods), cfg.methods[-1])
+    animated = next((m for m in ANIMATION_PREFERENCE if m in cfg.methods), cfg.methods[-1])
     for method in cfg.methods:
         is_baseline = method in baseline_kinds()
         qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
@@ -430,12 +310,13 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
             # no Q, run the first baseline_seeds seeds).
             for seed in (table_seeds if q == table_q else cfg.seeds[:1]):
                 t0 = time.perf_counter()
-                init = None
-                if method == "hhmm-a":
-                    prev = [r for r in act["runs"] if r["method"] == "hhmm-m" and r["states"] == q and r["seed"] == seed]
+                init, start = None, registry.info(method).starts_from
+                if start is not None:
+                    prev = [r for r in act["runs"] if r["method"] == start and r["states"] == q and r["seed"] == seed]
                     init = prev[0].get("_model") if prev else None
-                model = fit_method(method, q, train, seed, adversarial_epochs=cfg.adversarial_epochs,
-                                   init_model=init, baseline_options=cfg.baseline_options.get(method))
+                model = fit_method(method, q, train, seed, init_model=init,
+                                   options=kind_options(method, baseline_options=cfg.baseline_options,
+                                                        adversarial_epochs=cfg.adversarial_epochs))
                 fit_s = time.perf_counter() - t0
                 rec = _strip(_recon(model, test, groups, subsets))
                 subs = rec.pop("subsets", {})
@@ -451,7 +332,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
                     run["synthesis"] = syn
                     if cfg.animate and seed == cfg.seeds[0] and method == animated:
                         act["_animation"] = (method, gen[:3])
-                if method == "hhmm-m":
+                if method == FIGURE_METHOD or any(registry.info(m).starts_from == method for m in cfg.methods):
                     run["_model"] = model
                 act["runs"].append(run)
                 log(f"[{a}] {method:7s} Q={q:2d} seed={seed}: PCC {rec['mean']['pcc']:.4f} "
@@ -459,17 +340,17 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
                     (f" LL/frame {run['likelihood']['per_frame_log_likelihood']:.2f}" if "likelihood" in run else "") +
                     f" ({fit_s:.1f} s)")
     _summarise(act, cfg)
-    _figure(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
+    fig1(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
     act["figure"] = f"fig1_{a}.{cfg.figure_format}"
     anim = act.pop("_animation", None)
     if anim is not None:
         try:
-            _animate(out / f"generated_{a}.gif", pipeline, anim[1], skeleton,
+            animate_samples(out / f"generated_{a}.gif", pipeline, anim[1], skeleton,
                      [f"{a}: {label(anim[0])} sample {i + 1}" for i in range(len(anim[1]))])
             act["animation"] = f"generated_{a}.gif"
         except Exception as exc:  # noqa: BLE001 - an animation failure must not lose the numbers
             act["animation_error"] = f"{type(exc).__name__}: {exc}"
-    best = [r for r in act["runs"] if r.get("_model") is not None and r["states"] == table_q]
+    best = [r for r in act["runs"] if r["method"] == FIGURE_METHOD and r["states"] == table_q]
     if best and groups.get("left_leg"):
         try:
             from ..viz.reconstruction import plot_reconstruction
@@ -540,7 +421,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
                                 + "; ".join(f"{k}: {v}" for k, v in results["skipped"].items()))
     results["seconds"] = time.perf_counter() - start
     results["tables"] = build_tables(results)
-    _write_outputs(out, results)
+    write_outputs(out, results)
     return results
 
 
@@ -552,134 +433,32 @@ def _summarise(act: dict, cfg: ReproduceConfig) -> None:
         if not table:
             continue
         entry = {
-            "pcc": _mean_std([r["reconstruction"]["mean"]["pcc"] for r in table]),
-            "mse": _mean_std([r["reconstruction"]["mean"]["mse"] for r in table]),
-            "ssim_vs_generated": _mean_std([r["synthesis"]["ssim_vs_generated"] for r in table if "synthesis" in r]),
-            "ssim_vs_reference": _mean_std([r["synthesis"]["ssim_vs_reference"] for r in table if "synthesis" in r]),
+            "pcc": mean_std([r["reconstruction"]["mean"]["pcc"] for r in table]),
+            "mse": mean_std([r["reconstruction"]["mean"]["mse"] for r in table]),
+            "ssim_vs_generated": mean_std([r["synthesis"]["ssim_vs_generated"] for r in table if "synthesis" in r]),
+            "ssim_vs_reference": mean_std([r["synthesis"]["ssim_vs_reference"] for r in table if "synthesis" in r]),
         }
         for part in HIDE_PARTS:
             vals = [r["reconstruction"].get(part) for r in table]
             if all(v is not None for v in vals):
-                entry[f"{part}_pcc"] = _mean_std([v["pcc"] for v in vals])
-                entry[f"{part}_mse"] = _mean_std([v["mse"] for v in vals])
+                entry[f"{part}_pcc"] = mean_std([v["pcc"] for v in vals])
+                entry[f"{part}_mse"] = mean_std([v["mse"] for v in vals])
         for name in ("cross_subject", "same_subject"):
             sub = [r[f"reconstruction_{name}"]["mean"] for r in table if f"reconstruction_{name}" in r]
             if sub:
-                entry[f"{name}_pcc"] = _mean_std([c["pcc"] for c in sub])
-                entry[f"{name}_mse"] = _mean_std([c["mse"] for c in sub])
+                entry[f"{name}_pcc"] = mean_std([c["pcc"] for c in sub])
+                entry[f"{name}_mse"] = mean_std([c["mse"] for c in sub])
         if all("likelihood" in r for r in table):
-            entry["log_likelihood"] = _mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in table])
+            entry["log_likelihood"] = mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in table])
         act["table"][method] = entry
         curves = {}
         for q in sorted({r["states"] for r in runs}):
             rq = [r for r in runs if r["states"] == q]
-            pcc = _mean_std([r["reconstruction"]["mean"]["pcc"] for r in rq])
-            mse = _mean_std([r["reconstruction"]["mean"]["mse"] for r in rq])
-            ll = _mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in rq if "likelihood" in r])
+            pcc = mean_std([r["reconstruction"]["mean"]["pcc"] for r in rq])
+            mse = mean_std([r["reconstruction"]["mean"]["mse"] for r in rq])
+            ll = mean_std([r["likelihood"]["per_frame_log_likelihood"] for r in rq if "likelihood" in r])
             curves[str(q)] = {"pcc": pcc[0], "mse": mse[0], "log_likelihood": ll[0], "pcc_std": pcc[1],
                               "mse_std": mse[1], "log_likelihood_std": ll[1], "num_seeds": len(rq)}
         act["sweep"][method] = curves
 
 
-FIGURE_FORMATS = ("png", "pdf", "svg")
-
-
-def _figure(path: Path, action: str, act: dict, table_q: int) -> None:
-    """Fig. 1 for one action: PCC, MSE and per-frame log-likelihood against Q for the swept
-    methods (error bars: std over seeds where several ran), each other method at the table's Q
-    (a point with its error bar), and the baselines, which have no Q, as a line with a ± std band.
-    The format follows ``path``'s suffix (``.png``, ``.pdf`` or ``.svg``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    keys = (("pcc", "reconstruction PCC"), ("mse", "reconstruction MSE (z-units)"),
-            ("log_likelihood", "test log-likelihood / frame"))
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
-    baselines = set(baseline_kinds())
-    for k, method in enumerate(act["table"]):
-        lab, color = label(method), f"C{k % 10}"
-        curve = act["sweep"].get(method, {})
-        qs = [int(q) for q in curve]
-        for ax, (key, _) in zip(axes, keys):
-            if len(qs) >= 2:
-                mean = [curve[q][key] for q in curve]
-                std = [curve[q].get(key + "_std", float("nan")) for q in curve]
-                if not all(np.isfinite(mean)):
-                    continue
-                ax.errorbar(qs, mean, yerr=np.nan_to_num(std), marker="o", capsize=3, color=color, label=lab)
-                continue
-            cell = act["table"][method].get(key)
-            if not cell or not np.isfinite(cell[0]):
-                continue
-            m, sd = cell[0], (cell[1] if np.isfinite(cell[1]) else 0.0)
-            if method in baselines:
-                bound = key == "log_likelihood" and getattr(registry.model_class(method), "likelihood_is_bound", False)
-                ax.axhline(m, color=color, ls="--", lw=1.2, label=f"{lab} (no Q{', lower bound' if bound else ''})")
-                if sd > 0:
-                    ax.axhspan(m - sd, m + sd, color=color, alpha=0.12, lw=0)
-            else:
-                ax.errorbar([table_q], [m], yerr=[sd], marker="s", ms=7, capsize=4, ls="none", color=color,
-                            label=f"{lab} (Q = {table_q})")
-    for ax, (_, title) in zip(axes, keys):
-        ax.set_xlabel("number of hidden states Q")
-        ax.set_title(f"{action}: {title}", fontsize=11)
-        ax.grid(alpha=0.3)
-    bounds = [(h, lab) for h, lab in zip(*axes[2].get_legend_handles_labels()) if "lower bound" in lab]
-    if bounds:                                      # a bound is not a likelihood: say so where it is drawn
-        axes[2].legend(*zip(*bounds), fontsize=8, loc="best")
-    handles, labels = axes[0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=9, frameon=False)
-    fig.tight_layout(rect=(0, 0.1 if handles else 0, 1, 1))
-    buf = io.BytesIO()
-    fmt = path.suffix.lstrip(".").lower()
-    fig.savefig(buf, format=fmt, dpi=150)
-    plt.close(fig)
-    _atomic_write(path, buf.getvalue())
-
-
-def _animate(path: Path, pipeline, sequences, skeleton, titles: list[str]) -> None:
-    from ..viz.animate import animate_motions
-
-    motions = [pipeline.inverse(s, skeleton=skeleton) for s in sequences]
-    animate_motions(motions, path, titles=titles)
-
-
-def _mhad_note(root: Path) -> str:
-    """Why Tables 2 and 4 are empty: what the data directory holds of Berkeley MHAD."""
-    folder = root / "berkeley_mhad"
-    files = sorted(p.name for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
-    have = f"`{folder}` holds {len(files)} file(s)" + (f" ({', '.join(files[:4])})" if files else "")
-    return (f"{have}. The paper's MHAD experiments train and test on jumping in place, jumping jacks and boxing "
-            "from several subjects; the data directory has at most one recording of one subject and none of the "
-            "other two actions, so there is no train/test split to run. The MHAD readers (optical-mocap text and "
-            "BVH) stay tested, the BVH one on the real CMU file `cmu_mocap/bvh/16_15.bvh`.")
-
-
-def _write_outputs(out: Path, results: dict) -> None:
-    md = ["# posehmm reproduce", "",
-          f"Data: `{results['data_dir']}`; {results['seconds']:.0f} s; configuration in `results.json`.",
-          "Ours: mean ± std over seeds at Q = " + str(results["config"]["table_states"]) +
-          " (the baselines CRBM, ERD, GPDM and TSBN have no Q; they run the first " + str(results["config"]["baseline_seeds"]) +
-          " seed(s)); PCC/MSE averaged over the left-leg and right-arm conditions (first half of each test window hidden).",
-          "Cells: ours, mean ± std over seeds, with the paper's number in [brackets]; methods that did not run "
-          "have the paper's column only.",
-          "SSIM: average largest SSIM against the other generated sequences (lower = more diverse).", ""]
-    titles = {"table1_pcc": "Table 1: reconstruction PCC (CMU, higher is better)",
-              "table1_mse": "Table 1: reconstruction MSE (CMU, z-units, lower is better)",
-              "table1_subjects": "Table 1b: reconstruction PCC / MSE on same-subject and cross-subject test windows (mean over seeds)",
-              "table3_ssim": "Table 3: average largest SSIM (CMU, lower is better)"}
-    for key, rows in results["tables"].items():
-        md += [f"## {titles[key]}", "", _markdown(rows), ""]
-        buf = io.StringIO()
-        csv.writer(buf).writerows(rows)
-        _atomic_write(out / f"{key}.csv", buf.getvalue().encode())
-    if results["skipped"]:
-        md += ["## Skipped actions", ""] + [f"- {k}: {v}" for k, v in results["skipped"].items()] + [""]
-    md += ["## Tables 2 and 4 (Berkeley MHAD): no data", "", _mhad_note(Path(results["data_dir"])), ""]
-    md += ["The data used in this project was obtained from mocap.cs.cmu.edu. The database was created with "
-           "funding from NSF EIA-0196217.", ""]
-    _atomic_write(out / "tables.md", "\n".join(md).encode())
-    _atomic_write(out / "results.json", json.dumps(json_safe(results), indent=1, allow_nan=False).encode())

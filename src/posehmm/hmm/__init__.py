@@ -1,18 +1,20 @@
 """Gaussian-HMM inference engine: single-sequence kernels that ``jax.vmap`` over padded batches.
 
-Two layers:
+Two tiers:
 
-* **Kernels** (unjitted, unchecked; compose them inside your own ``jit``/``vmap``/``grad``):
-  :mod:`posehmm.hmm.kernels` over ``(A, pi, log_lik, mask)`` arrays (``forward_kernel``,
-  ``smoother_kernel``, ``viterbi_kernel``, ``batch_smoother_summed``), and the same on an
-  :class:`HMMParams` and observations: ``emissions.emission_kernel``,
-  ``inference.forward_filter_kernel``, ``log_likelihood_kernel``, ``posteriors_kernel``,
-  ``batch_smooth_summed_kernel``, ``sample.sample_kernel``. The learners use these.
-* **Checked entry points** (exported here): validate concrete inputs with readable errors
-  (skipped under tracing), then call the jitted kernels.
+* **Array kernels**, :mod:`posehmm.hmm.kernels`: unjitted, unchecked functions of
+  ``(A, pi, log_lik, mask)`` arrays (``forward_kernel``, ``smoother_kernel``, ``viterbi_kernel``,
+  ``batch_smoother_summed``); compose them inside your own ``jit``/``vmap``/``grad``.
+* **Checked entry points**: ``inference.forward_filter``, ``log_likelihood``, ``posteriors``,
+  ``viterbi.viterbi``, ``sample.sample`` and ``emissions.emission_log_likelihoods`` (all exported
+  here), and ``gradients.loglik_grad`` / ``batch_loglik_grad``. They validate concrete inputs with
+  readable errors and run programs jitted once per shape; on traced values the checks are skipped,
+  so jitted callers (the learners, the models) call them directly.
 
-:mod:`posehmm.hmm.batch` is the one ragged-batch boundary; :mod:`posehmm.hmm.gradients` holds the
-log-likelihood gradients.
+:mod:`posehmm.hmm.batch` is the one ragged-batch boundary (``pad_batch`` is exported here);
+:mod:`posehmm.hmm.gradients` (its one public path) holds the log-likelihood gradients.
+``HMMParams`` lives in :mod:`posehmm.params` and is exported here too, so ``from posehmm import hmm``
+is all a user of the engine needs.
 """
 
 from .batch import pad_batch as pad_batch

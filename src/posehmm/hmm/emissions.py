@@ -1,4 +1,10 @@
-"""Diagonal-Gaussian emission log-likelihoods, computed as one matrix product."""
+"""Diagonal-Gaussian emission log-likelihoods, computed as one matrix product.
+
+Public: the checked :func:`emission_log_likelihoods` (jitted; its checks are skipped under tracing, so
+the engine's other entry points and the learners call it inside their own programs), and the
+posterior-weighted moments the E-step and the Fisher gradient need: :func:`centre_point`,
+:func:`sequence_moments` (one sequence, unchecked) and :func:`batch_moments` (summed over a batch).
+"""
 
 from __future__ import annotations
 
@@ -80,7 +86,7 @@ def batch_moments(means, x, gamma):
 
     if not kernels.in_blocks(x.size * x.dtype.itemsize):
         if centre_point(means) is not None:
-            per_seq = jax.vmap(moments_kernel, in_axes=(None, 0, 0, None))(means, x, gamma, None)
+            per_seq = jax.vmap(sequence_moments, in_axes=(None, 0, 0, None))(means, x, gamma, None)
             return tuple(jnp.sum(v, axis=0) for v in per_seq)
         return flat(x, gamma)
     bs = kernels.block_items(x.size // n * x.dtype.itemsize)
@@ -104,16 +110,19 @@ def _blocked(fn):
 # temporary; see hmm.kernels._BLOCK_BYTES). The E-step and the Fisher gradient compute the centred
 # data twice, in the emission and in the moments: cheap, elementwise, and each within its block.
 _emission_vmappable = vmap_specialised(_emission_plain, _blocked(_emission_plain))
-moments_kernel = vmap_specialised(_moments_plain, _blocked(_moments_plain))
+sequence_moments = vmap_specialised(_moments_plain, _blocked(_moments_plain))
+"""Posterior-weighted moments of one sequence about ``centre_point(means)``, unchecked and
+unjitted: ``(sum_t gamma_t o_t xc_t, sum_t gamma_t o_t xc_t^2)``, both ``(Q, D)``, from ``means (Q, D)``,
+``x (T, D)``, ``gamma (T, Q)`` and ``observed (T, D)`` bool or ``None``. Under ``jax.vmap`` a large batch
+is processed a block of sequences at a time (:func:`~posehmm.hmm.kernels.vmap_in_blocks`)."""
 
 
-def emission_kernel(params: HMMParams, x: jax.Array, observed: jax.Array | None) -> jax.Array:
-    """:func:`emission_log_likelihoods` without checks or jit: ``(T, Q)`` in the dtype of the means."""
+def _emission_log_likelihoods(params: HMMParams, x, observed):
     dtype = jnp.result_type(params.means)
     return _emission_vmappable(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
 
 
-_emission_ll_jit = jax.jit(emission_kernel)
+_emission_ll_jit = jax.jit(_emission_log_likelihoods)
 
 
 def emission_log_likelihoods(params: HMMParams, x, observed=None) -> jax.Array:
@@ -127,6 +136,9 @@ def emission_log_likelihoods(params: HMMParams, x, observed=None) -> jax.Array:
 
     Returns:
         ``(T, Q)`` log-likelihoods in the dtype of ``params.means``.
+
+    The checks run on concrete values only (skipped under ``jit``, ``vmap`` and ``grad``), so the
+    engine's other entry points, the learners and ``jax.vmap`` over a padded batch call this directly.
     """
     from .._validate import check_observations, check_observed, is_concrete
 

@@ -15,7 +15,10 @@ softmax logits), ``log_sigma`` is :math:`\\kappa = \\log\\sigma`.
   length, but costs :math:`O(TQ^2P)` time. Kept as an independent oracle.
 * ``"autodiff"``: ``jax.grad`` of :func:`posehmm.hmm.log_likelihood`.
 
-Every kernel works on one sequence and ``jax.vmap``\\ s over a padded batch (``mask``).
+Every method works on one sequence and ``jax.vmap``\\ s over a padded batch (``mask``). The checked
+entry points are :func:`loglik_grad` and :func:`batch_loglik_grad` (this module is their one public
+path); they are built on the entry points of :mod:`posehmm.hmm.emissions` and
+:mod:`posehmm.hmm.inference` and the array kernels of :mod:`posehmm.hmm.kernels`.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ import numpy as np
 from jax import lax
 
 from ..errors import InvalidValueError
-from .emissions import centre_point, batch_moments, moments_kernel
-from .inference import batch_smooth_summed_kernel, _emissions, log_likelihood_kernel, _prepare, _smooth
+from .emissions import batch_moments, centre_point, emission_log_likelihoods, sequence_moments
+from .inference import log_likelihood
+from .kernels import as_mask, batch_smoother_summed, lik_ratios, smoother_kernel
 from ..params import HMMParams
 
 __all__ = ["METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"]
@@ -56,13 +60,15 @@ def _grad_fisher(params: HMMParams, x, mask, observed):
     :math:`\\pi_i` or :math:`A_{ij}` is zero.
     """
     dtype = jnp.result_type(params.means)
-    ll, m = _emissions(params, x, mask, observed)
-    _, _, gamma, g_pi, g_a = _smooth(params, ll, m)               # gamma (T, Q) zero on padding
+    ll = emission_log_likelihoods(params, x, observed)
+    m = as_mask(mask, ll.shape[0])
+    _, _, gamma, g_pi, g_a = smoother_kernel(jnp.asarray(params.transition_matrix, dtype),
+                                             jnp.asarray(params.initial_probs, dtype), ll, m)   # gamma 0 on padding
     if observed is None:
         occ = jnp.sum(gamma, axis=0)[:, None]                      # (Q, 1)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)               # (Q, D)
-    s1, s2 = moments_kernel(params.means, jnp.asarray(x, dtype), gamma, observed)  # about the centre
+    s1, s2 = sequence_moments(params.means, jnp.asarray(x, dtype), gamma, observed)  # about the centre
     return HMMParams(g_pi, g_a, *_emission_partials(params, occ, s1, s2))
 
 
@@ -81,7 +87,9 @@ def _batch_grad_fisher(params: HMMParams, x, mask):
     """Summed Fisher gradient of a batch (see :func:`batch_loglik_grad`)."""
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
-    _, gamma, r1, counts = batch_smooth_summed_kernel(params, x, mask)
+    ll = jax.vmap(emission_log_likelihoods, in_axes=(None, 0))(params, x)
+    _, gamma, r1, counts = batch_smoother_summed(params.transition_matrix, params.initial_probs, ll,
+                                                 jnp.asarray(mask, bool))
     occ = jnp.sum(gamma, axis=(0, 1))[:, None]
     s1, s2 = batch_moments(params.means, x, gamma)
     g_mu, g_kappa = _emission_partials(params, occ, s1, s2)
@@ -99,7 +107,9 @@ def _grad_forward(params: HMMParams, x, mask, observed):
     :math:`\\nabla\\phi_{t+1}(j) = \\sum_i A_{ij} v_i - \\phi_{t+1}(j)\\sum_i v_i + \\hat\\alpha\\,\\partial A_{\\cdot j}`.
     """
     dtype = jnp.result_type(params.means)
-    lik, _, m = _prepare(params, x, mask, observed)
+    ll = emission_log_likelihoods(params, x, observed)
+    m = as_mask(mask, ll.shape[0])
+    lik, _ = lik_ratios(ll)
     x = jnp.asarray(x, dtype)
     obs = jnp.ones_like(x) if observed is None else jnp.asarray(observed, dtype)
     a = jnp.asarray(params.transition_matrix, dtype)
@@ -149,7 +159,7 @@ def _grad_forward(params: HMMParams, x, mask, observed):
 
 
 def _grad_autodiff(params: HMMParams, x, mask, observed):
-    return jax.grad(log_likelihood_kernel)(params, x, mask, observed)
+    return jax.grad(log_likelihood)(params, x, mask, observed)        # checks skipped: traced values
 
 
 _KERNELS = {

@@ -8,6 +8,11 @@ nothing underflows however long the sequence or however improbable a frame.
 
 Padding: ``mask`` (T,) marks valid frames; it must be right-padded. A padded frame leaves the
 filter carry unchanged, contributes ``log c_t = 0``, zero smoothed probability and no transitions.
+
+The checked entry points :func:`forward_filter`, :func:`log_likelihood` and :func:`posteriors` validate
+concrete input (readable errors) and run a program jitted once per shape; on traced values (inside a
+caller's ``jit``, ``vmap`` or ``grad``) the checks are skipped, so compiled code calls them directly.
+The recursions themselves are the array kernels of :mod:`posehmm.hmm.kernels`.
 """
 
 from __future__ import annotations
@@ -17,8 +22,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .kernels import batch_smoother_summed, forward_kernel, lik_ratios, smoother_kernel
-from .emissions import emission_kernel
+from .emissions import emission_log_likelihoods
+from .kernels import as_mask, forward_kernel, smoother_kernel
 from ..params import HMMParams
 
 
@@ -59,64 +64,32 @@ class Posterior(NamedTuple):
     log_normalizers: jax.Array
 
 
-def _emissions(params: HMMParams, x, mask, observed):
-    """``(ll (T, Q), m (T,))``: emission log-likelihoods and the mask (all True if ``None``)."""
-    ll = emission_kernel(params, x, observed)
-    m = jnp.ones((ll.shape[0],), bool) if mask is None else jnp.asarray(mask, bool)
-    return ll, m
-
-
-def _prepare(params: HMMParams, x, mask, observed):
-    """``(lik (T, Q), shift (T,), m (T,))``: likelihoods over their per-frame maximum ``exp(shift)``
-    (see :func:`posehmm.hmm.kernels.lik_ratios`)."""
-    ll, m = _emissions(params, x, mask, observed)
-    lik, shift = lik_ratios(ll)
-    return lik, shift, m
-
-
-def _forward(params: HMMParams, ll, m, initial_predicted):
-    """``(phis, alphas, log_c, phi_last)`` of the scaled forward recursion on log-likelihoods ``ll``."""
+def _forward_filter(params: HMMParams, x, mask, observed, initial_predicted) -> Filtered:
+    ll = emission_log_likelihoods(params, x, observed)
+    m = as_mask(mask, ll.shape[0])
     phi0 = params.initial_probs if initial_predicted is None else initial_predicted
-    return forward_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(phi0, ll.dtype), ll, m)
-
-
-def forward_filter_kernel(params, x, mask, observed, initial_predicted):
-    """:func:`forward_filter` without checks or jit (``mask``, ``observed``, ``initial_predicted`` may be None)."""
-    ll, m = _emissions(params, x, mask, observed)
-    phis, alphas, log_c, phi_last = _forward(params, ll, m, initial_predicted)
+    phis, alphas, log_c, phi_last = forward_kernel(jnp.asarray(params.transition_matrix, ll.dtype),
+                                                   jnp.asarray(phi0, ll.dtype), ll, m)
     return Filtered(jnp.sum(log_c), phis, alphas, log_c, phi_last)
 
 
-def log_likelihood_kernel(params, x, mask, observed):
-    """:func:`log_likelihood` without checks or jit: scalar :math:`\\log P(x_{1:T})`."""
-    return forward_filter_kernel(params, x, mask, observed, None).log_likelihood
+def _log_likelihood(params: HMMParams, x, mask, observed) -> jax.Array:
+    return _forward_filter(params, x, mask, observed, None).log_likelihood
 
 
-def _smooth(params: HMMParams, ll, m):
-    """Forward-backward on log-likelihoods ``ll`` (see :func:`posehmm.hmm.kernels._smoother_plain`):
-    ``(alphas (T, Q), log_c (T,), gamma (T, Q), r1 (Q,), counts (Q, Q))``."""
-    return smoother_kernel(jnp.asarray(params.transition_matrix, ll.dtype), jnp.asarray(params.initial_probs, ll.dtype),
-                           ll, m)
+def _posteriors(params: HMMParams, x, mask, observed) -> Posterior:
+    ll = emission_log_likelihoods(params, x, observed)
+    m = as_mask(mask, ll.shape[0])
+    a = jnp.asarray(params.transition_matrix, ll.dtype)
+    alphas, log_c, gamma, _, counts = smoother_kernel(a, jnp.asarray(params.initial_probs, ll.dtype), ll, m)
+    return Posterior(jnp.sum(log_c), gamma, a * counts, alphas, log_c)
 
 
-def batch_smooth_summed_kernel(params: HMMParams, x, mask):
-    """Emissions and smoother of a padded batch ``x (N, T, D)``, ``mask (N, T)`` under one model:
-    ``(log_c (N, T), gamma (N, T, Q), r1 (N, Q), counts (Q, Q))``, counts summed over the batch
-    (see :func:`posehmm.hmm.kernels.batch_smoother_summed`)."""
-    ll, m = jax.vmap(_emissions, in_axes=(None, 0, 0, None))(params, x, mask, None)
-    return batch_smoother_summed(params.transition_matrix, params.initial_probs, ll, m)
-
-
-def posteriors_kernel(params, x, mask, observed):
-    """:func:`posteriors` without checks or jit: a :class:`Posterior`."""
-    ll, m = _emissions(params, x, mask, observed)
-    alphas, log_c, gamma, _, counts = _smooth(params, ll, m)
-    return Posterior(jnp.sum(log_c), gamma, jnp.asarray(params.transition_matrix, ll.dtype) * counts, alphas, log_c)
-
-
-_forward_filter_jit = jax.jit(forward_filter_kernel)
-_log_likelihood_jit = jax.jit(log_likelihood_kernel)
-_posteriors_jit = jax.jit(posteriors_kernel)
+# Module-level jits: repeated calls with the same shapes compile nothing new. Under a caller's own
+# jit, vmap or grad the checks below are skipped and these are traced into the caller's program.
+_forward_filter_jit = jax.jit(_forward_filter)
+_log_likelihood_jit = jax.jit(_log_likelihood)
+_posteriors_jit = jax.jit(_posteriors)
 
 
 def forward_filter(params: HMMParams, x, mask=None, observed=None, initial_predicted=None) -> Filtered:

@@ -1,10 +1,14 @@
 """The engine's kernels on arrays: unjitted, unchecked, one sequence each (``jax.vmap`` for batches).
 
-Public: :func:`forward_kernel` ``(A, phi_1, log_lik, mask)``, :func:`smoother_kernel`
-``(A, pi, log_lik, mask)``, :func:`viterbi_kernel` ``(log A, log pi, log_lik, mask)`` and
-:func:`batch_smoother_summed` (a batch under one model, transition counts summed); ``log_lik`` is
-``(T, Q)``, ``mask`` ``(T,)`` right-padded. They check nothing: the checked entry points are in
-:mod:`posehmm.hmm.inference` and :mod:`posehmm.hmm.viterbi`.
+This is the engine's lower tier (the upper one is the checked entry points of :mod:`posehmm.hmm.inference`,
+:mod:`posehmm.hmm.viterbi`, :mod:`posehmm.hmm.sample`, :mod:`posehmm.hmm.emissions` and
+:mod:`posehmm.hmm.gradients`, which validate concrete input and call these). Public:
+:func:`forward_kernel` ``(A, phi_1, log_lik, mask)``, :func:`smoother_kernel` ``(A, pi, log_lik, mask)``,
+:func:`viterbi_kernel` ``(log A, log pi, log_lik, mask)`` and :func:`batch_smoother_summed` (a batch
+under one model, transition counts summed); ``log_lik`` is ``(T, Q)``, ``mask`` ``(T,)`` right-padded
+(:func:`as_mask` turns an optional mask into one). Helpers: :func:`lik_ratios` (the max-shifted
+likelihoods every recursion uses), :func:`vmap_specialised`, :func:`vmap_in_blocks`. They check
+nothing and jit nothing: compose them inside your own ``jit``/``vmap``/``grad``.
 
 Batch rules of the time recursions: under ``jax.vmap`` the scans run state-major, batch-minor.
 
@@ -143,6 +147,11 @@ def _rows_times(a, a_batched: bool, n: int, transpose: bool):
     if n >= _MATMUL_MIN_BATCH:
         return lambda u: m @ u
     return lambda u: _tree(jnp.add, [m[:, i][:, None] * u[i][None] for i in range(q)])
+
+
+def as_mask(mask, num_timesteps: int):
+    """The ``(T,)`` bool mask of one sequence: ``mask`` as bool, or all True when it is ``None``."""
+    return jnp.ones((num_timesteps,), bool) if mask is None else jnp.asarray(mask, bool)
 
 
 # --------------------------------------------------------------------------- forward filter

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 
 from ..params import HMMParams
 
-__all__ = ["HMMParams", "random_params"]
+__all__ = ["random_params"]
 
 
 def random_params(key, num_states: int, emission_dim: int, *, dtype=None,

@@ -1,4 +1,6 @@
-"""Ancestral sampling from a Gaussian HMM."""
+"""Ancestral sampling from a Gaussian HMM: the checked :func:`sample` (jitted once per shape and length;
+the parameter checks are skipped on traced values, so ``jax.vmap`` over keys and parameters calls it
+directly), and the inverse-CDF helpers the HHMM-A generator shares."""
 
 from __future__ import annotations
 
@@ -29,8 +31,7 @@ def inverse_cdf_draw(table, u):
 
 
 @partial(jax.jit, static_argnames="num_timesteps")
-def sample_kernel(key, params: HMMParams, num_timesteps: int):
-    """:func:`sample` without checks (jitted, ``num_timesteps`` static): ``(states (T,), x (T, D))``."""
+def _sample(key, params: HMMParams, num_timesteps: int):
     # States by inverse CDF on one uniform draw made before the scan: a random-number call inside
     # the loop body costs compile time (0.96 -> 0.75 s per shape, measured) and ~3x the run time.
     ku, kx = jax.random.split(key)
@@ -62,6 +63,8 @@ def sample(key: jax.Array, params: HMMParams, num_timesteps: int) -> tuple[jax.A
 
     Returns:
         ``(states, x)``: ``(T,)`` int32 states and ``(T, D)`` observations.
+
+    ``num_timesteps`` must be a Python int (static: one compiled program per length).
     """
     from .._validate import check_params, is_concrete
     from ..errors import InvalidValueError
@@ -71,4 +74,4 @@ def sample(key: jax.Array, params: HMMParams, num_timesteps: int) -> tuple[jax.A
         raise InvalidValueError(f"num_timesteps must be >= 1, got {num_timesteps}")
     if is_concrete(params):
         check_params(params)
-    return sample_kernel(key, params, num_timesteps)
+    return _sample(key, params, num_timesteps)

@@ -1,19 +1,19 @@
-"""Most probable state path (max-product in log space) for one sequence."""
+"""Most probable state path (max-product in log space) for one sequence: the checked :func:`viterbi`
+(checks skipped on traced values) over :func:`posehmm.hmm.kernels.viterbi_kernel`."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from .kernels import viterbi_kernel
-from .emissions import emission_kernel
+from .emissions import emission_log_likelihoods
+from .kernels import as_mask, viterbi_kernel
 from ..params import HMMParams
 
 
 def _viterbi(params: HMMParams, x, mask):
-    ll = emission_kernel(params, x, None)
-    t, _ = ll.shape
-    m = jnp.ones((t,), bool) if mask is None else jnp.asarray(mask, bool)
+    ll = emission_log_likelihoods(params, x)
+    m = as_mask(mask, ll.shape[0])
     with jax.numpy_dtype_promotion("standard"):
         log_a = jnp.log(params.transition_matrix)
         log_pi = jnp.log(params.initial_probs)

@@ -6,7 +6,9 @@ dilated) with ReLU, a masked mean over valid frames, then a linear read-out to o
 :math:`\\text{logit} = \\log D/(1-D)`. Padded frames are zeroed before every convolution and
 excluded from the pooling, so a sequence scores the same however much padding follows it.
 It is trained with optax on the same binary cross-entropy as the HMM pair
-(:func:`cnn_loss_and_grad`), with per-sample gradients so non-finite ones can be skipped.
+(:func:`cnn_loss_and_grad`), with per-sample gradients so non-finite ones can be skipped, by Adam
+(:func:`cnn_optimizer`). :data:`TEMPORAL_CNN` is the network as a
+:class:`~posehmm.learn.discriminator.Discriminator`.
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import optax
 
-from .discriminator import DiscriminatorStats, bce_terms
+from ..configs.adversarial import AdversarialConfig
+from .discriminator import Discriminator, DiscriminatorStats, bce_terms
 
-__all__ = ["TemporalCNN", "cnn_logit", "cnn_loss", "cnn_loss_and_grad"]
+__all__ = ["TemporalCNN", "TEMPORAL_CNN", "cnn_logit", "cnn_loss", "cnn_loss_and_grad", "cnn_init", "cnn_template",
+           "cnn_optimizer"]
 
 
 class TemporalCNN(eqx.Module):
@@ -106,3 +111,38 @@ def cnn_loss_and_grad(model: TemporalCNN, x_real, mask_real, x_fake,
     acc_f = jnp.sum(correct & ~is_real) / jnp.maximum(jnp.sum(valid & ~is_real), 1)
     skipped = jnp.sum(~valid).astype(jnp.int32)
     return grads, DiscriminatorStats(loss, acc_r.astype(dtype), acc_f.astype(dtype), skipped)
+
+
+# ---------------------------------------------------------------------------------------------
+# The CNN as a Discriminator
+
+
+def cnn_init(key: jax.Array, real, sample_fake, cfg: AdversarialConfig, *, seed: int) -> TemporalCNN:
+    """:attr:`~posehmm.learn.discriminator.Discriminator.init` of the CNN: fresh weights from ``key``
+    (``cfg.cnn_hidden`` channels, kernel ``cfg.cnn_kernel``) in the dtype of ``real``'s frames; draws
+    no generated sequences and uses no ``seed``."""
+    del sample_fake, seed
+    x = real[0]
+    return TemporalCNN(x.shape[-1], key=key, hidden=cfg.cnn_hidden, kernel_size=cfg.cnn_kernel,
+                       dtype=jnp.result_type(x))
+
+
+def cnn_template(emission_dim: int, cfg: AdversarialConfig, dtype) -> TemporalCNN:
+    """:attr:`~posehmm.learn.discriminator.Discriminator.template` of the CNN (weights of a fixed key)."""
+    return TemporalCNN(emission_dim, key=jax.random.PRNGKey(0), hidden=cfg.cnn_hidden, kernel_size=cfg.cnn_kernel,
+                       dtype=dtype)
+
+
+def cnn_optimizer(cfg: AdversarialConfig, steps_per_epoch: int) -> optax.GradientTransformation:
+    """:attr:`~posehmm.learn.discriminator.Discriminator.optimizer` of the CNN: element-wise clipping
+    at ``cfg.clip``, then Adam at ``cfg.cnn_learning_rate`` with the run's step decay
+    (:func:`posehmm.learn.adversarial.optim.schedule`)."""
+    from .adversarial.optim import schedule          # imported on use: that package imports this module
+
+    return optax.chain(optax.clip(cfg.clip), optax.scale_by_adam(),
+                       optax.scale_by_learning_rate(schedule(cfg.cnn_learning_rate, cfg, steps_per_epoch)))
+
+
+TEMPORAL_CNN = Discriminator(init=cnn_init, logit=cnn_logit, loss_and_grad=cnn_loss_and_grad, template=cnn_template,
+                             optimizer=cnn_optimizer)
+"""The temporal CNN (``discriminator="cnn"``) as a :class:`~posehmm.learn.discriminator.Discriminator`."""

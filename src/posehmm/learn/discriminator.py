@@ -14,22 +14,33 @@ Per sequence, :math:`\\partial V/\\partial\\phi^\\pm` is exact: the chain rule t
 times the engine's log-likelihood gradient (:func:`posehmm.hmm.gradients.loglik_grad`, Fisher form,
 mapped to logits). Per-sample gradients that are not finite are dropped from the average and
 counted (:func:`average_finite`).
+
+This module also defines the discriminator protocol, :class:`Discriminator`: a named tuple of pure
+functions (in the style of optax's ``GradientTransformation``) through which
+:mod:`posehmm.learn.adversarial` trains any discriminator without knowing which it is.
+:data:`HMM_PAIR` is the HMM pair's instance; :data:`posehmm.learn.cnn_discriminator.TEMPORAL_CNN`
+the CNN's. A new discriminator needs its own module with one such instance and one entry in
+:data:`posehmm.learn.adversarial.discriminators.DISCRIMINATORS_BY_NAME` (and its name in
+:data:`posehmm.configs.adversarial.DISCRIMINATORS`, which the configuration validates against).
 """
 
 from __future__ import annotations
 
 import warnings
-from typing import NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..configs.adversarial import AdversarialConfig
 from ..hmm.gradients import logit_grads, loglik_grad
-from ..hmm.inference import log_likelihood_kernel
+from ..hmm.inference import log_likelihood
 from ..params import HMMParams
 
 __all__ = [
+    "Discriminator",
+    "HMM_PAIR",
     "HMMLogits",
     "HMMPairParams",
     "DiscriminatorStats",
@@ -40,6 +51,9 @@ __all__ = [
     "hmm_pair_loss",
     "hmm_pair_loss_and_grad",
     "init_hmm_pair",
+    "hmm_pair_init",
+    "hmm_pair_template",
+    "hmm_pair_optimizer",
     "average_finite",
     "bce_terms",
 ]
@@ -85,6 +99,35 @@ class DiscriminatorStats(NamedTuple):
     num_skipped: jax.Array
 
 
+class Discriminator(NamedTuple):
+    """A discriminator of HHMM-A: five pure functions (an optax-style named tuple; hashable, so it
+    can be a static argument of ``jax.jit``). ``params`` is the discriminator's own pytree.
+
+    Attributes:
+        init: ``init(key, real, sample_fake, cfg, *, seed) -> params``, the initial discriminator.
+            ``real`` is ``(x (N, T, D), mask (N, T))``, the real sequences as the discriminator sees
+            them; ``sample_fake(key) -> (x, mask)`` draws as many generated sequences with the real
+            lengths, in the same view (call it only if the initialisation needs them); ``cfg`` is the
+            :class:`~posehmm.configs.adversarial.AdversarialConfig`; ``seed`` an int for host-side
+            randomness. Runs eagerly (not traced). The parameters take the dtype of ``real``'s ``x``.
+        logit: ``logit(params, x (T, D), mask (T,) or None) -> ()``, :math:`\\log D/(1-D)` of one
+            sequence; traceable and differentiable in ``x`` (the pathwise generator gradient).
+        loss_and_grad: ``loss_and_grad(params, x_real, mask_real, x_fake, mask_fake) ->
+            (grads, DiscriminatorStats)``: the gradient of :math:`-V` on one minibatch of padded
+            ``(N, T, D)`` batches, non-finite per-sample terms skipped and counted; traceable.
+        template: ``template(emission_dim, cfg, dtype) -> params`` with the leaves (shapes, dtypes,
+            order) that ``init`` returns and arbitrary values: what a checkpoint is restored into.
+        optimizer: ``optimizer(cfg, steps_per_epoch) -> optax.GradientTransformation``, the
+            discriminator's update rule (the schedule counts steps, ``steps_per_epoch`` per epoch).
+    """
+
+    init: Callable[..., Any]
+    logit: Callable[..., jax.Array]
+    loss_and_grad: Callable[..., tuple[Any, DiscriminatorStats]]
+    template: Callable[..., Any]
+    optimizer: Callable[..., Any]
+
+
 def hmm_to_logits(params: HMMParams) -> HMMLogits:
     """Softmax logits of an :class:`~posehmm.hmm.HMMParams` (zero probabilities -> ``log(tiny)``)."""
     dtype = jnp.result_type(params.means)
@@ -98,11 +141,6 @@ def logits_to_hmm(u: HMMLogits) -> HMMParams:
     """The :class:`~posehmm.hmm.HMMParams` of softmax-logit coordinates ``u``."""
     return HMMParams(jax.nn.softmax(u.initial_logits), jax.nn.softmax(u.transition_logits, axis=-1),
                      u.means, u.log_sigma)
-
-
-def _loglik_grad(params: HMMParams, x, mask) -> HMMParams:
-    """The engine's Fisher-identity gradient (:func:`posehmm.hmm.gradients.loglik_grad`)."""
-    return loglik_grad(params, x, mask, method="fisher")
 
 
 def _logit_grad_coords(params: HMMParams, g: HMMParams) -> HMMLogits:
@@ -123,12 +161,12 @@ def _stacked(pair: HMMPairParams) -> HMMLogits:
 
 
 def _log_lik(u: HMMLogits, x, mask):
-    return log_likelihood_kernel(logits_to_hmm(u), x, mask, None)
+    return log_likelihood(logits_to_hmm(u), x, mask)
 
 
 def _log_lik_and_grad(u: HMMLogits, x, mask):
     p = logits_to_hmm(u)
-    return log_likelihood_kernel(p, x, mask, None), _logit_grad_coords(p, _loglik_grad(p, x, mask))
+    return log_likelihood(p, x, mask), _logit_grad_coords(p, loglik_grad(p, x, mask, method="fisher"))
 
 
 def hmm_pair_logit(pair: HMMPairParams, x, mask=None) -> jax.Array:
@@ -258,7 +296,8 @@ def init_hmm_pair(real, fake, num_states: int, *, seed: int, em_iters: int = 20,
     as a copy of :math:`\\phi^+` (``negative="copy"``).
 
     Args:
-        real, fake: ``(x, mask)`` padded batches, ``(N, T, D)`` and ``(N, T)``.
+        real, fake: ``(x, mask)`` padded batches, ``(N, T, D)`` and ``(N, T)`` (``fake`` is not
+            used, and may be None, with ``negative="copy"``).
         num_states: :math:`Q_d`.
         seed: k-means seed.
         em_iters: Baum-Welch iterations for each HMM.
@@ -298,3 +337,38 @@ def init_hmm_pair(real, fake, num_states: int, *, seed: int, em_iters: int = 20,
             raise InvalidValueError(f"init_hmm_pair: the EM fit of the {name} HMM is not finite "
                                     f"(dtype {np.dtype(dtype).name}); try float64 data")
     return HMMPairParams(hmm_to_logits(pos), hmm_to_logits(neg))
+
+
+# ---------------------------------------------------------------------------------------------
+# The HMM pair as a Discriminator
+
+
+def hmm_pair_init(key: jax.Array, real, sample_fake, cfg: AdversarialConfig, *, seed: int) -> HMMPairParams:
+    """:attr:`Discriminator.init` of the pair: :func:`init_hmm_pair` with ``cfg.discriminator_states``
+    states, ``cfg.em_iters`` EM iterations and ``negative=cfg.discriminator_init``; the generated
+    sequences for :math:`\\phi^-` are ``sample_fake(key)`` (drawn only for ``"fit"``)."""
+    fake = sample_fake(key) if cfg.discriminator_init == "fit" else None
+    return init_hmm_pair(real, fake, cfg.discriminator_states, seed=seed, em_iters=cfg.em_iters,
+                         negative=cfg.discriminator_init)
+
+
+def hmm_pair_template(emission_dim: int, cfg: AdversarialConfig, dtype) -> HMMPairParams:
+    """:attr:`Discriminator.template` of the pair: zeros of the shapes :func:`hmm_pair_init` gives."""
+    qd, d = cfg.discriminator_states, emission_dim
+    u = HMMLogits(jnp.zeros((qd,), dtype), jnp.zeros((qd, qd), dtype), jnp.zeros((qd, d), dtype),
+                  jnp.zeros((qd, d), dtype))
+    return HMMPairParams(u, u)
+
+
+def hmm_pair_optimizer(cfg: AdversarialConfig, steps_per_epoch: int):
+    """:attr:`Discriminator.optimizer` of the pair: the generator's rule
+    (:func:`posehmm.learn.adversarial.optim.momentum_sgd` at ``cfg.learning_rate``), with
+    :math:`\\kappa` (``log_sigma``) of both HMMs at ``cfg.log_scale_factor`` times the rate."""
+    from .adversarial.optim import momentum_sgd      # imported on use: that package imports this module
+
+    return momentum_sgd(cfg.learning_rate, cfg, steps_per_epoch, log_scale_fields=("log_sigma",))
+
+
+HMM_PAIR = Discriminator(init=hmm_pair_init, logit=hmm_pair_logit, loss_and_grad=hmm_pair_loss_and_grad,
+                         template=hmm_pair_template, optimizer=hmm_pair_optimizer)
+"""The HMM pair (``discriminator="hmm"``) as a :class:`Discriminator`."""

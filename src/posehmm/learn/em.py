@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConvergenceWarning
-from ..hmm.emissions import centre_point, batch_moments, moments_kernel
-from ..hmm.inference import batch_smooth_summed_kernel, posteriors_kernel
+from ..hmm.emissions import batch_moments, centre_point, emission_log_likelihoods, sequence_moments
+from ..hmm.kernels import as_mask, batch_smoother_summed, smoother_kernel
 from ..params import HMMParams
 
 
@@ -43,19 +43,27 @@ class SufficientStats(NamedTuple):
 
 
 def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> SufficientStats:
-    """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``."""
+    """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``.
+
+    A building block of jitted learners (``jax.vmap`` it over a padded batch; ``params`` and ``mask``
+    are not validated). The emission log-likelihoods are computed once and go straight into the
+    smoother (:func:`posehmm.hmm.kernels.smoother_kernel`); the moments come from ``x`` and the
+    smoothed probabilities.
+    """
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
-    post = posteriors_kernel(params, x, mask, observed)
-    gamma = post.smoothed_probs
+    ll = emission_log_likelihoods(params, x, observed)
+    a = jnp.asarray(params.transition_matrix, dtype)
+    _, log_c, gamma, _, counts = smoother_kernel(a, jnp.asarray(params.initial_probs, dtype), ll,
+                                                 as_mask(mask, ll.shape[0]))
     if observed is None:
         occ = jnp.broadcast_to(jnp.sum(gamma, axis=0)[:, None], params.means.shape)
     else:
         occ = gamma.T @ jnp.asarray(observed, dtype)
     # Moments about the emission's own centre, then shifted exactly to the requested one.
-    s1, s2 = moments_kernel(params.means, x, gamma, observed)
+    s1, s2 = sequence_moments(params.means, x, gamma, observed)
     sx, sxx = _shift_moments(centre_point(params.means), centre, occ, s1, s2)
-    return SufficientStats(post.log_likelihood, gamma[0], post.transition_counts, occ, sx, sxx)
+    return SufficientStats(jnp.sum(log_c), gamma[0], a * counts, occ, sx, sxx)
 
 
 def _shift_moments(c_from, c_to, occ, s1, s2):
@@ -98,7 +106,9 @@ def m_step(stats: SufficientStats, centre, min_variance: float = 1e-3,
 def _em_step(params: HMMParams, x, mask, centre, min_variance):
     params = params.astype(jnp.result_type(params.means))     # one dtype, that of the means
     x = jnp.asarray(x, params.means.dtype)
-    log_c, gamma, _, counts = batch_smooth_summed_kernel(params, x, mask)   # counts summed over the batch
+    ll = jax.vmap(emission_log_likelihoods, in_axes=(None, 0))(params, x)   # once; only the smoother uses it
+    log_c, gamma, _, counts = batch_smoother_summed(params.transition_matrix, params.initial_probs, ll,
+                                                    jnp.asarray(mask, bool))   # counts summed over the batch
     q, d = params.means.shape                                     # gamma (N, T, Q), zero at padded frames
     occ = jnp.broadcast_to(jnp.sum(gamma, axis=(0, 1))[:, None], (q, d))
     s1, s2 = batch_moments(params.means, x, gamma)

@@ -17,6 +17,7 @@ means, :math:`s_0^2` = cluster variances; :math:`\\theta_n` starts at the prior 
 from __future__ import annotations
 
 import time
+from functools import partial
 import warnings
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
@@ -191,9 +192,12 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
 
     observed = jnp.ones(x.shape, bool)   # all observed: shares the compiled MAP-EM with adapt/reconstruct
 
-    def step3(h, theta0):
-        res = map_em(h, theta0, x, mask, observed, centre, config.map_em_tol, num_iters=config.map_em_iters,
-                     transition_update=config.transition_update, tie_means=config.tie_means)
+    # Step 3 (MAP-EM of every theta_n under the current prior), one compiled program for every call
+    step3 = partial(map_em, x=x, mask=mask, observed=observed, centre=centre, tol=config.map_em_tol,
+                    num_iters=config.map_em_iters, transition_update=config.transition_update,
+                    tie_means=config.tie_means)
+
+    def record(res):
         trace = np.asarray(res.trace)
         iters = int(res.num_iterations)
         _check_monotone(trace, iters, dtype, f"outer iteration {len(objective)}")
@@ -213,12 +217,12 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     map_iters: list[int] = []
     map_traces: list[np.ndarray] = []
     skipped: list[int] = []
-    res = step3(hyper, start_theta(hyper))
+    res = record(step3(hyper, start_theta(hyper)))
     converged = False
     for _ in range(config.max_iter):
         new_hyper, nskip = hyper_update(hyper, res, centre, config)
         theta0 = res.theta if config.warm_start else start_theta(new_hyper)
-        new_res = step3(new_hyper, theta0)
+        new_res = record(step3(new_hyper, theta0))
         skipped.append(nskip)
         hyper, res = new_hyper, new_res
         prev, cur = objective[-2], objective[-1]

@@ -16,14 +16,17 @@ traced values.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
-from jax.scipy.special import digamma, gammaln, ndtri
+from jax.scipy.special import ndtri
 
 from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
+from .. import priors
 from ..params import HHMMHyper, HMMParams, SequenceParams
 
 __all__ = [
@@ -34,14 +37,14 @@ __all__ = [
     "sample_one",
     "sample_batch",
     "sample_hhmm",
+    "sample_paths",
+    "sample_theta",
+    "SAMPLE_BUCKETS",
     "log_prior",
-    "dirichlet_score",
-    "gaussian_prior_score",
     "prior_score",
     "sequence_hmm",
 ]
 
-_LOG_2PI = math.log(2.0 * math.pi)
 
 
 class GeneratorParams(NamedTuple):
@@ -154,6 +157,25 @@ def _log_gamma_variates(key: jax.Array, shape_param, shape: tuple[int, ...], dty
     return _log_gamma_from_noise(a, z, log_u, jnp.log(u[2 * k:]).reshape(shape))
 
 
+def _paths(initial_probs, log_a, means, log_sigma, u, noise):
+    """States ``(N, T)`` and frames ``(N, T, D)`` of ``N`` HMMs ``(pi, exp(log_a[n]), means[n], sigma)``
+    from pre-drawn noise: uniforms ``u (T, N)`` (states, by inverse CDF: no random-number
+    generation inside the scan) and standard normals ``noise (N, T, D)``."""
+    n = log_a.shape[0]
+    z0 = inverse_cdf_draw(inverse_cdf_table(initial_probs), u[0])
+    a_rows = inverse_cdf_table(jnp.exp(log_a))          # every row of every sequence once, not per step
+    rows = jnp.arange(n)
+
+    def step(z, u_t):
+        z_next = inverse_cdf_draw(tuple(r[rows, z] for r in a_rows), u_t)
+        return z_next, z_next
+
+    _, zs = lax.scan(step, z0, u[1:])
+    states = jnp.concatenate([z0[None], zs], axis=0).T                      # (N, T)
+    mu_t = jnp.take_along_axis(means, states[..., None], axis=1)             # (N, T, D)
+    return states, mu_t + jnp.exp(log_sigma[states]) * noise
+
+
 def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timesteps: int) -> GeneratedBatch:
     dtype = jnp.result_type(gen.prior_means)
     n, t = num_sequences, num_timesteps
@@ -179,22 +201,8 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
     log_a = log_g - jax.nn.logsumexp(log_g, axis=-1, keepdims=True)
     eps = offs["mean_eps"].reshape(n, q, d)
     means = gen.prior_means + jnp.exp(gen.prior_log_scale) * eps
-    # States by inverse CDF on pre-drawn uniforms: no random-number generation inside the scan.
-    u = offs["state_u"].reshape(t, n)
-    a = jnp.exp(log_a)
-    z0 = inverse_cdf_draw(inverse_cdf_table(jax.nn.softmax(gen.initial_logits)), u[0])
-    a_rows = inverse_cdf_table(a)                       # every row of every sequence once, not per step
-    rows = jnp.arange(n)
-
-    def step(z, u_t):
-        z_next = inverse_cdf_draw(tuple(r[rows, z] for r in a_rows), u_t)
-        return z_next, z_next
-
-    _, zs = lax.scan(step, z0, u[1:])
-    states = jnp.concatenate([z0[None], zs], axis=0).T                      # (N, T)
-    noise = offs["noise"].reshape(n, t, d)
-    mu_t = jnp.take_along_axis(means, states[..., None], axis=1)             # (N, T, D)
-    x = mu_t + jnp.exp(gen.log_sigma[states]) * noise
+    states, x = _paths(jax.nn.softmax(gen.initial_logits), log_a, means, gen.log_sigma,
+                       offs["state_u"].reshape(t, n), offs["noise"].reshape(n, t, d))
     return GeneratedBatch(log_a, means, eps, states, x)
 
 
@@ -210,56 +218,99 @@ sample_batch = jax.jit(_sample, static_argnames=("num_sequences", "num_timesteps
 a fresh :math:`\\theta_n` for every sequence, leading axis ``N``; jitted once at import."""
 
 
-def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int,
-                num_timesteps: int) -> tuple[SequenceParams, jax.Array, jax.Array]:
-    """Synthesis from an HHMM (method.md §1.3): a fresh :math:`\\theta_n` per sequence.
+SAMPLE_BUCKETS = (1, 2, 4, 8, 16)
+"""Batch sizes the samplers compile for: ``N`` sequences are drawn in chunks of 16, the last one
+in the smallest bucket that holds it (so ``N = 1`` costs one sequence, and the compiled shapes do
+not grow with ``N``)."""
+
+
+def _chunks(n: int):
+    """``(start, stop, size)`` of the chunks :data:`SAMPLE_BUCKETS` cut ``n`` sequences into."""
+    top = SAMPLE_BUCKETS[-1]
+    for start in range(0, n, top):
+        stop = min(start + top, n)
+        yield start, stop, next(b for b in SAMPLE_BUCKETS if b >= stop - start)
+
+
+def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int, num_timesteps: int, *,
+                tied_means=None) -> tuple[SequenceParams, jax.Array, jax.Array]:
+    """Synthesis from an HHMM (method.md §1.3), the one implementation of its generative process: a
+    fresh :math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)` per sequence (``tied_means`` ``(Q, D)``
+    replaces the draw of the means), then states, then frames (:func:`sample_batch`, in chunks of
+    :data:`SAMPLE_BUCKETS`; chunk ``c`` is keyed by ``fold_in(key, c)``).
 
     Returns:
         ``(theta, states, x)``: :class:`~posehmm.params.SequenceParams` with leading axis
-        ``N``, ``(N, T)`` int32 states and ``(N, T, D)`` frames.
+        ``N``, ``(N, T)`` int32 states and ``(N, T, D)`` frames, as NumPy arrays.
     """
     from ..errors import InvalidValueError
 
-    if int(num_sequences) < 1 or int(num_timesteps) < 1:
+    n, t = int(num_sequences), int(num_timesteps)
+    if n < 1 or t < 1:
         raise InvalidValueError(f"sample_hhmm needs num_sequences >= 1 and num_timesteps >= 1, "
                                 f"got {num_sequences} and {num_timesteps}")
-    out = sample_batch(key, to_unconstrained(hyper), int(num_sequences), int(num_timesteps))
-    return SequenceParams(jnp.exp(out.log_transition), out.means), out.states, out.x
+    gen = to_unconstrained(hyper)
+    if tied_means is not None:
+        gen = gen._replace(prior_means=jnp.asarray(tied_means, gen.prior_means.dtype),
+                           prior_log_scale=jnp.full_like(gen.prior_log_scale, -jnp.inf))
+    parts = []
+    for c, (start, stop, size) in enumerate(_chunks(n)):
+        out = sample_batch(jax.random.fold_in(key, c), gen, size, t)
+        parts.append(jax.tree_util.tree_map(lambda a, k=stop - start: np.asarray(a)[:k], out))
+    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+    return SequenceParams(np.exp(out.log_transition), out.means), out.states, out.x
+
+
+def sample_theta(key: jax.Array, hyper: HHMMHyper, num_sequences: int, tied_means=None) -> SequenceParams:
+    """:math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)` alone (the first half of :func:`sample_hhmm`,
+    with the same draws): ``(N, Q, Q)`` and ``(N, Q, D)`` NumPy leaves."""
+    return sample_hhmm(key, hyper, num_sequences, 1, tied_means=tied_means)[0]
+
+
+@partial(jax.jit, static_argnames="num_timesteps")
+def _sample_paths(key, initial_probs, log_transition, means, log_sigma, *, num_timesteps: int):
+    n, t, d = means.shape[0], num_timesteps, means.shape[-1]
+    dtype = jnp.result_type(means)
+    u = jax.random.uniform(key, (t * n + n * t * d,), dtype, minval=jnp.finfo(dtype).tiny)
+    return _paths(initial_probs, log_transition, means, log_sigma, u[: t * n].reshape(t, n),
+                  ndtri(u[t * n:]).reshape(n, t, d))
+
+
+def sample_paths(key: jax.Array, initial_probs, log_sigma, theta: SequenceParams,
+                 num_timesteps: int) -> tuple[np.ndarray, np.ndarray]:
+    """States and frames of one sequence per given :math:`\\theta_n` (``(N, Q, Q)``, ``(N, Q, D)``):
+    the second half of the generative process of :func:`sample_hhmm`, for a model whose
+    :math:`\\theta` is fixed (the plain HMM). Drawn in chunks of :data:`SAMPLE_BUCKETS`.
+
+    Returns ``(states (N, T) int32, x (N, T, D))`` as NumPy arrays.
+    """
+    dtype = jnp.result_type(log_sigma)
+    a = np.asarray(theta.transition_matrix)
+    mu = np.asarray(theta.means)
+    with np.errstate(divide="ignore"):
+        log_a = np.log(a)
+    states, xs = [], []
+    for c, (start, stop, size) in enumerate(_chunks(a.shape[0])):
+        idx = np.concatenate([np.arange(start, stop), np.full(size - (stop - start), start)])
+        z, x = _sample_paths(jax.random.fold_in(key, c), jnp.asarray(initial_probs, dtype),
+                             jnp.asarray(log_a[idx], dtype), jnp.asarray(mu[idx], dtype), log_sigma,
+                             num_timesteps=int(num_timesteps))
+        states.append(np.asarray(z)[: stop - start])
+        xs.append(np.asarray(x)[: stop - start])
+    return np.concatenate(states), np.concatenate(xs)
 
 
 def log_prior(gen: GeneratorParams, log_transition, means) -> jax.Array:
-    """:math:`\\log P(\\theta \\mid \\hat\\alpha)` of one :math:`\\theta = (A, \\mu)`: Dirichlet rows plus
-    diagonal Gaussian means (scalar). Written for ``jax.grad`` cross-checks of the scores."""
-    eta = jnp.exp(gen.log_concentration)
-    log_dir = jnp.sum(gammaln(jnp.sum(eta, axis=-1)) - jnp.sum(gammaln(eta), axis=-1)) \
-        + jnp.sum((eta - 1.0) * log_transition)
-    z = (means - gen.prior_means) * jnp.exp(-gen.prior_log_scale)
-    log_gauss = jnp.sum(-0.5 * z * z - gen.prior_log_scale - 0.5 * _LOG_2PI)
-    return log_dir + log_gauss
-
-
-def dirichlet_score(log_concentration, log_transition) -> jax.Array:
-    """:math:`\\partial \\log \\mathrm{Dir}(A \\mid \\eta) / \\partial \\rho` with :math:`\\eta = e^\\rho`, ``(Q, Q)``.
-
-    Per row: :math:`\\eta_{qj}[\\psi(\\sum_k \\eta_{qk}) - \\psi(\\eta_{qj}) + \\log A_{qj}]` (method.md §3.2).
-    """
-    eta = jnp.exp(log_concentration)
-    return eta * (digamma(jnp.sum(eta, axis=-1, keepdims=True)) - digamma(eta) + log_transition)
-
-
-def gaussian_prior_score(prior_means, prior_log_scale, means) -> tuple[jax.Array, jax.Array]:
-    """:math:`\\partial \\log \\mathcal N(\\mu; \\mu_0, s_0^2)` w.r.t. :math:`\\mu_0` and :math:`\\tau = \\log s_0`.
-
-    Returns ``((mu - mu0) / s0^2, (mu - mu0)^2 / s0^2 - 1)``, both ``(Q, D)``.
-    """
-    inv_var = jnp.exp(-2.0 * prior_log_scale)
-    diff = means - prior_means
-    return diff * inv_var, diff * diff * inv_var - 1.0
+    """:math:`\\log P(\\theta \\mid \\hat\\alpha)` of one :math:`\\theta = (A, \\mu)` in generator coordinates
+    (:func:`posehmm.priors.log_prior`; written for ``jax.grad`` cross-checks of :func:`prior_score`)."""
+    return priors.log_prior(jnp.exp(gen.log_concentration), gen.prior_means, gen.prior_log_scale,
+                            log_transition, means)
 
 
 def prior_score(gen: GeneratorParams, log_transition, means) -> GeneratorParams:
     """:math:`\\nabla_\\alpha \\log P(\\theta \\mid \\hat\\alpha)` in :class:`GeneratorParams` coordinates
     (zero for :math:`\\pi` and :math:`\\kappa`, which the prior does not involve)."""
-    g_mu0, g_tau = gaussian_prior_score(gen.prior_means, gen.prior_log_scale, means)
+    g_mu0, g_tau = priors.gaussian.score(gen.prior_means, gen.prior_log_scale, means)
     return GeneratorParams(jnp.zeros_like(gen.initial_logits), jnp.zeros_like(gen.log_sigma),
-                           dirichlet_score(gen.log_concentration, log_transition), g_mu0, g_tau)
+                           priors.dirichlet.log_concentration_score(gen.log_concentration, log_transition), g_mu0,
+                           g_tau)

@@ -59,15 +59,11 @@ class MapEMResult(NamedTuple):
 
 
 def batch_stats(hyper: HHMMHyper, theta: SequenceParams, x, mask, observed, centre) -> SufficientStats:
-    """E-step statistics of every sequence, each under its own :math:`\\theta_n` (vmapped)."""
-
-    def one(a, mu, xn, mn, on):
-        params = HMMParams(hyper.initial_probs, a, mu, hyper.log_sigma)
-        return e_step(params, xn, mn, on, centre)
-
-    if observed is None:
-        return jax.vmap(lambda a, mu, xn, mn: one(a, mu, xn, mn, None))(theta.transition_matrix, theta.means, x, mask)
-    return jax.vmap(one)(theta.transition_matrix, theta.means, x, mask, observed)
+    """E-step statistics of every sequence, each under its own :math:`\\theta_n`: :func:`~posehmm.learn.em.e_step`
+    vmapped over the sequences and their :math:`(A_n, \\mu_n)` (``observed`` may be None)."""
+    params = HMMParams(hyper.initial_probs, theta.transition_matrix, theta.means, hyper.log_sigma)
+    in_axes = (HMMParams(None, 0, 0, None), 0, 0, None if observed is None else 0, None)
+    return jax.vmap(e_step, in_axes=in_axes)(params, x, mask, observed, centre)
 
 
 def log_prior(hyper: HHMMHyper, theta: SequenceParams, *, tie_means, eta_shift=0.0) -> jax.Array:

@@ -103,7 +103,6 @@ class MotionModel:
         kind: the registry name stored in model files.
         hierarchical: per-sequence parameters drawn from a learned prior (``score`` can adapt them).
         has_likelihood: ``score`` gives a held-out log-likelihood.
-        per_sequence_transform: the ``centre`` / ``scale_floor`` options are supported.
         info: the fit record (``info.summary()`` is JSON-ready), or None before ``fit``.
         preprocessing: the preprocessing pipeline as a JSON-ready dict, stored with the model.
         data_info: what it was trained on (files, counts, skeleton), stored with the model.
@@ -112,7 +111,6 @@ class MotionModel:
     kind: ClassVar[str] = ""
     hierarchical: ClassVar[bool] = False
     has_likelihood: ClassVar[bool] = True
-    per_sequence_transform: ClassVar[bool] = False
     info: Any = None
     preprocessing: dict | None = None
     data_info: dict | None = None

@@ -25,6 +25,7 @@ from ..configs.hmm import HMMConfig
 from ..errors import InvalidValueError
 from ..params import HMMParams, SequenceParams
 from ..learn.em import fit_em
+from ..learn.generator import sample_paths
 from ..hmm.batch import check_sequences, default_dtype, prepare_batch
 from ..learn.init import kmeans_params
 from ..registry import register_kind
@@ -32,7 +33,6 @@ from ..hmm.inference import log_likelihood
 from ..transform import SequenceTransform
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
-from .hhmm import sample_sequences
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
@@ -54,7 +54,6 @@ class GaussianHMM(MotionModel):
     (:class:`~posehmm.models.hhmm.FitInfo`), ``kind = "hmm"``, ``preprocessing``, ``extra``.
     """
 
-    per_sequence_transform = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = HMMConfig(num_states=num_states, **config)
@@ -163,7 +162,7 @@ class GaussianHMM(MotionModel):
         self._require_fitted()
         n, t = check_sample_args(num_sequences, num_timesteps)
         theta = self._theta_batch(n)
-        states, x = sample_sequences(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
+        states, x = sample_paths(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
         return Samples(x, states, SequenceParams(np.asarray(theta.transition_matrix), np.asarray(theta.means)))
 
     def reconstruct(self, x, observed, *, adapt: bool = True):

@@ -19,19 +19,18 @@ Examples:
 from __future__ import annotations
 
 import time
-from functools import partial
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._random import as_key, host_rng
+from .._random import as_key
 from .._validate import check_hyper, check_sample_args
 from ..errors import InvalidValueError, ShapeError
 from ..hmm.batch import check_sequences
-from ..hmm.sample import sample_kernel
 from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
+from ..learn.generator import sample_hhmm, sample_theta
 from ..learn.map_em import map_em
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
@@ -39,72 +38,12 @@ from ..transform import SequenceTransform
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
-__all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "sample_theta", "sample_sequences",
-           "batch_log_likelihood"]
+__all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "batch_log_likelihood"]
 
 
 # ---------------------------------------------------------------------------------------------
 # Jitted kernels (module level, so repeated calls with the same shapes compile nothing)
 # ---------------------------------------------------------------------------------------------
-
-def sample_theta(key, hyper: HHMMHyper, num_sequences: int, tied_means=None) -> SequenceParams:
-    """Draw :math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)`: :math:`A_{n,q\\cdot} \\sim \\mathrm{Dir}(\\eta_{q\\cdot})`,
-    :math:`\\mu_{n,q} \\sim \\mathcal N(\\mu_{0,q}, s_{0,q}^2)` (``tied_means`` replaces the latter).
-
-    Drawn on the host with NumPy, seeded by ``key``: JAX's gamma sampler costs seconds of
-    compilation per batch size on CPU, for ``N Q`` small draws. Returns NumPy float64 leaves
-    ``(N, Q, Q)`` and ``(N, Q, D)``.
-    """
-    rng = host_rng(key)
-    eta = np.asarray(hyper.concentration, np.float64)
-    q, d = eta.shape[0], np.shape(hyper.prior_means)[-1]
-    n = int(num_sequences)
-    # Dirichlet by normalised gammas (numpy's own dirichlet loops in Python over rows)
-    g = rng.standard_gamma(np.broadcast_to(eta, (n, q, q)))
-    tot = g.sum(axis=-1, keepdims=True)
-    safe = np.where(tot > 0, tot, 1.0)
-    a = np.where(tot > 0, g / safe, np.broadcast_to(eta / eta.sum(-1, keepdims=True), (n, q, q)))
-    if tied_means is None:
-        mu = np.asarray(hyper.prior_means, np.float64) + np.exp(np.asarray(hyper.prior_log_scale, np.float64)) \
-            * rng.standard_normal((n, q, d))
-    else:
-        mu = np.broadcast_to(np.asarray(tied_means, np.float64), (n, q, d)).copy()
-    return SequenceParams(a, mu)
-
-
-SAMPLE_CHUNK = 16
-"""Sequences are generated in chunks of this many, so the compiled sampler does not depend on ``N``."""
-
-
-@partial(jax.jit, static_argnames=("num_timesteps",))
-def _sample_chunk(keys, initial_probs, log_sigma, a, mu, *, num_timesteps: int):
-    def one(k, an, mn):
-        return sample_kernel(k, HMMParams(initial_probs, an, mn, log_sigma), num_timesteps)
-
-    return jax.vmap(one)(keys, a, mu)
-
-
-def sample_sequences(key, initial_probs, log_sigma, theta: SequenceParams, num_timesteps: int):
-    """States and frames for every :math:`\\theta_n` (engine :func:`~posehmm.hmm.sample`, vmapped in chunks).
-
-    Returns ``(states (N, T) int32, x (N, T, D))`` as NumPy arrays.
-    """
-    dtype = jnp.result_type(log_sigma)
-    a = np.asarray(theta.transition_matrix)
-    mu = np.asarray(theta.means)
-    n = a.shape[0]
-    keys = jax.random.split(key, n)
-    states, xs = [], []
-    for start in range(0, n, SAMPLE_CHUNK):
-        stop = min(start + SAMPLE_CHUNK, n)
-        pad = SAMPLE_CHUNK - (stop - start)
-        idx = np.concatenate([np.arange(start, stop), np.full(pad, start)])
-        z, x = _sample_chunk(keys[idx], initial_probs, log_sigma, jnp.asarray(a[idx], dtype),
-                             jnp.asarray(mu[idx], dtype), num_timesteps=num_timesteps)
-        states.append(np.asarray(z)[: stop - start])
-        xs.append(np.asarray(x)[: stop - start])
-    return np.concatenate(states), np.concatenate(xs)
-
 
 def batch_log_likelihood(hyper: HHMMHyper, theta: SequenceParams, x, mask, observed) -> jax.Array:
     """``(N,)`` :math:`\\log P(X_n \\mid \\theta_n, \\hat\\theta)` at fixed :math:`\\theta_n`.
@@ -143,7 +82,6 @@ class HHMM(MotionModel):
     """
 
     hierarchical = True
-    per_sequence_transform = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = EBConfig(num_states=num_states, **config)
@@ -339,9 +277,8 @@ class HHMM(MotionModel):
         """
         self._require_fitted()
         num_sequences, num_timesteps = check_sample_args(num_sequences, num_timesteps)
-        k_theta, k_seq = jax.random.split(as_key(key))
-        theta = sample_theta(k_theta, self.hyper, num_sequences, self.tied_means)
-        states, x = sample_sequences(k_seq, self.hyper.initial_probs, self.hyper.log_sigma, theta, num_timesteps)
+        theta, states, x = sample_hhmm(as_key(key), self.hyper, num_sequences, num_timesteps,
+                                       tied_means=self.tied_means)
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
@@ -415,7 +352,7 @@ class AdversarialHHMM(HHMM):
 
     def __init__(self, num_states: int = 10, *, discriminator: str = "hmm", epochs: int = 120,
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
-        from ..learn.adversarial import AdversarialConfig
+        from ..configs.adversarial import AdversarialConfig
 
         adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs", "centre", "scale_floor"}
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}

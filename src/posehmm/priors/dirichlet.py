@@ -12,13 +12,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import gammaln
+from jax.scipy.special import digamma, gammaln
 from scipy import special
 
 from ..errors import InvalidValueError, ShapeError
 
 __all__ = [
     "log_density",
+    "log_density_of_logs",
+    "log_concentration_score",
     "posterior_mean",
     "posterior_mode",
     "inverse_digamma",
@@ -40,10 +42,23 @@ def log_density(probs, concentration) -> jax.Array:
     """
     eta = jnp.asarray(concentration)
     p = jnp.asarray(probs, eta.dtype)
+    return log_density_of_logs(jnp.where(p > 0, jnp.log(jnp.where(p > 0, p, 1.0)), -jnp.inf), eta)
+
+
+def log_density_of_logs(log_probs, concentration) -> jax.Array:
+    """:func:`log_density` of ``p = exp(log_probs)``, from the logs (finite even where ``p`` underflows,
+    as in the generator's log-space Dirichlet draws)."""
+    eta = jnp.asarray(concentration)
     # xlogy-style guard: (eta - 1) * log p is 0 where eta == 1 and p == 0 (a uniform factor).
-    safe_p = jnp.where(p > 0, p, 1.0)
-    term = jnp.where(eta == 1.0, 0.0, (eta - 1.0) * jnp.where(p > 0, jnp.log(safe_p), -jnp.inf))
+    term = jnp.where(eta == 1.0, 0.0, (eta - 1.0) * log_probs)
     return gammaln(jnp.sum(eta, axis=-1)) - jnp.sum(gammaln(eta), axis=-1) + jnp.sum(term, axis=-1)
+
+
+def log_concentration_score(log_concentration, log_probs) -> jax.Array:
+    """:math:`\\partial \\log \\mathrm{Dir}(p \\mid \\eta) / \\partial \\rho` with :math:`\\eta = e^\\rho`,
+    per row: :math:`\\eta_{qj}[\\psi(\\sum_k \\eta_{qk}) - \\psi(\\eta_{qj}) + \\log p_{qj}]` (method.md §3.2)."""
+    eta = jnp.exp(log_concentration)
+    return eta * (digamma(jnp.sum(eta, axis=-1, keepdims=True)) - digamma(eta) + log_probs)
 
 
 def posterior_mean(counts, concentration) -> jax.Array:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
 
-__all__ = ["log_density", "conjugate_update", "moment_match", "moment_match_tied"]
+__all__ = ["log_density", "score", "conjugate_update", "moment_match", "moment_match_tied"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -31,6 +31,14 @@ def log_density(means, prior_means, prior_log_scale) -> jax.Array:
     """
     z = (means - prior_means) * jnp.exp(-prior_log_scale)
     return jnp.sum(-0.5 * z * z - prior_log_scale - 0.5 * _LOG_2PI, axis=(-2, -1))
+
+
+def score(prior_means, prior_log_scale, means) -> tuple[jax.Array, jax.Array]:
+    """:math:`\\partial \\log \\mathcal N(\\mu; \\mu_0, s_0^2)` w.r.t. :math:`\\mu_0` and :math:`\\tau = \\log s_0`:
+    ``((mu - mu0) / s0^2, (mu - mu0)^2 / s0^2 - 1)``, both ``(Q, D)``."""
+    inv_var = jnp.exp(-2.0 * prior_log_scale)
+    diff = means - prior_means
+    return diff * inv_var, diff * diff * inv_var - 1.0
 
 
 def conjugate_update(occupancy, sum_x, prior_means, prior_log_scale, log_sigma, centre=None) -> jax.Array:
