@@ -23,8 +23,8 @@ from posehmm import registry
 SRC = Path(posehmm.__file__).parent
 
 LAYERS = [
-    {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "runtime", "configs",
-     "registry"},
+    {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "_deprecation", "runtime",
+     "configs", "registry"},
     {"params", "transform"},
     {"hmm", "gradients"},
     {"priors"},
@@ -238,3 +238,36 @@ def test_every_kind_declares_its_size_dtype_and_bounded_configs():
             "print('jax' in sys.modules or 'numpy' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == "False", r.stderr
+
+
+@pytest.mark.slow
+def test_the_states_walk_from_fit_to_the_forward_recursion_is_short(tmp_path):
+    """``posehmm fit --method hhmm-m``: at most 8 Python calls from ``run_fit`` to the forward
+    recursion (``jit``, ``vmap`` and the batch-rule wrappers of ``hmm.kernels`` not counted)."""
+    import sys
+    import traceback
+
+    from posehmm.cli.main import main
+
+    wrappers = {"kernel", "_rule"}                          # kernels.vmap_specialised: custom_jvp / custom_vmap
+    chains = []
+
+    def prof(frame, event, arg):
+        if event == "call" and frame.f_code.co_name in ("_forward_scan_t", "_forward_plain") \
+                and "posehmm" in frame.f_code.co_filename:
+            chains.append([f for f in traceback.extract_stack(frame) if "/posehmm/" in f.filename])
+
+    sys.setprofile(prof)
+    try:
+        assert main(["fit", "demo", "--method", "hhmm-m", "--states", "2", "--out", str(tmp_path / "m.npz"),
+                     "--quiet"]) == 0
+    finally:
+        sys.setprofile(None)
+    walks = []
+    for chain in chains:
+        names = [f.name for f in chain]
+        if "run_fit" in names:
+            walks.append([n for n in names[names.index("run_fit") + 1:] if n not in wrappers])
+    assert walks, "the fit never reached the forward recursion"
+    longest = max(walks, key=len)
+    assert len(longest) <= 8, longest

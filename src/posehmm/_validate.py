@@ -214,16 +214,6 @@ def check_sample_args(num_sequences, num_timesteps) -> tuple[int, int]:
     return int(num_sequences), int(num_timesteps)
 
 
-def coerce_config_fields(config) -> None:
-    """Give every field of a frozen config dataclass whose default is a bool, int or float that
-    plain Python type (NumPy scalars and JSON numbers alike), so configs serialise and hash the same."""
-    import dataclasses
-
-    for f in dataclasses.fields(config):
-        if type(f.default) in (bool, int, float):
-            object.__setattr__(config, f.name, type(f.default)(getattr(config, f.name)))
-
-
 def check_missing(name: str, x, observed, *, emission_dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The one check of a sequence with missing entries (``reconstruct``'s input): ``x (T, D)``
     numeric with at least one frame (``D = emission_dim`` when given), ``observed (T, D)`` bool or

@@ -41,8 +41,9 @@ class KindInfo:
         aliases: other accepted spellings (``"ml"``).
         size: the constructor argument that sizes the model (``"num_states"`` for the HMM family,
             set by ``--states``; ``"num_hidden"`` or ``"latent_dim"`` for a baseline, set by ``--size``).
-        dtype: the float dtype it trains in by default (``"float64"``, or ``"float32"`` for the
-            neural-network baselines).
+        dtype: the float dtype the experiments train it in (``"float64"``, or ``"float32"`` for the
+            neural-network baselines): ``reproduce`` and ``loso`` cast their windows to it;
+            ``posehmm fit`` trains every kind on float64 data.
         configs: ``"module:Class"`` of each configuration dataclass whose fields the constructor
             takes (:mod:`posehmm.configs`; JAX-free).
         checkpoints: the kind writes a per-epoch checkpoint (``fit --resume``) and a training log

@@ -19,6 +19,7 @@ Importing this package imports JAX (and equinox/optax for ERD); keep CLI imports
 
 from __future__ import annotations
 
+from .._deprecation import moved
 from .common import Baseline
 from .crbm import CRBM
 from .erd import ERD
@@ -31,3 +32,13 @@ __all__ = ["CRBM", "ERD", "GPDM", "TSBN", "Baseline", "load"]
 def load(path) -> Baseline:
     """Read any baseline model file written by ``save`` (the method is read from the file)."""
     return Baseline.load(path)
+
+
+def _baseline_classes() -> dict:
+    from .. import registry
+
+    return {k: registry.model_class(k) for k in registry.kinds() if not registry.info(k).uses_states}
+
+
+__getattr__ = moved(__name__, {"METHODS": ("posehmm.registry.model_class(kind)", _baseline_classes),
+                               "FitInfo": "posehmm.models.base:FitInfo"})

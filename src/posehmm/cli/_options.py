@@ -57,16 +57,6 @@ def positive_float(text: str) -> float:
     return _number(float, text, lambda v: 0 < v < float("inf"), "> 0")
 
 
-def non_negative_float(text: str) -> float:
-    """argparse type: a finite number ``>= 0``."""
-    return _number(float, text, lambda v: 0 <= v < float("inf"), "a finite number >= 0")
-
-
-def odd_int(text: str) -> int:
-    """argparse type: an odd int ``>= 1``."""
-    return _number(int, text, lambda v: v >= 1 and v % 2 == 1, "an odd integer >= 1")
-
-
 def _limits(low, high, low_open: bool) -> str:
     parts = [] if low is None else [f"{'>' if low_open else '>='} {low:g}" if isinstance(low, float) else
                                     f"{'>' if low_open else '>='} {low}"]
@@ -97,22 +87,26 @@ def bounded_type(bounds):
         return {"type": parse_list}
     number = int if kind == "int" else float
     limits = _limits(bounds.low, bounds.high, bounds.low_open)
-
-    def ok(v) -> bool:
-        if number is float and not v < float("inf") or v != v:
-            return False
-        if bounds.low is not None and (v <= bounds.low if bounds.low_open else v < bounds.low):
-            return False
-        if bounds.high is not None and v > bounds.high:
-            return False
-        return not (bounds.odd and v % 2 == 0)
-
-    what = ("an odd integer " if bounds.odd else "") + (limits or ("a finite number" if number is float else "an integer"))
-    if number is float and bounds.low == 0 and not bounds.low_open:
-        what = "a finite number " + what
+    low_text = _limits(bounds.low, None, bounds.low_open) if bounds.low is not None else ""
+    high_text = _limits(None, bounds.high, False) if bounds.high is not None else ""
 
     def parse(text: str):
-        return _number(number, text, ok, what)
+        try:
+            v = number(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if number is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        if number is float and not (v == v and abs(v) < float("inf")):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+        if bounds.low is not None and (v <= bounds.low if bounds.low_open else v < bounds.low):
+            what = ("a finite number " if number is float and bounds.low == 0 and not bounds.low_open else "")
+            raise argparse.ArgumentTypeError(f"must be {'an odd integer ' if bounds.odd else ''}{what}{low_text}, "
+                                             f"got {text}")
+        if bounds.high is not None and v > bounds.high:
+            raise argparse.ArgumentTypeError(f"must be {high_text}, got {text}")
+        if bounds.odd and v % 2 == 0:
+            raise argparse.ArgumentTypeError(f"must be an odd integer, got {text}")
+        return v
 
     parse.__name__ = f"{number.__name__} {limits}".strip()
     return {"type": parse}

@@ -16,6 +16,7 @@ from ._common import DEMO, load_motions, report
 from ._options import (POLICY, add_force, add_json, add_quiet, bounded_type, check_json_output, check_output,
                        int_at_least, positive_float)
 
+
 def kind_flags() -> dict[str, tuple[str, object, object, list[str]]]:
     """``{flag: (field, Flag, Bounds, kinds)}``: every flag the kinds' configuration fields declare
     (:mod:`posehmm.configs`), with the kinds that take it, in registry order."""
@@ -36,12 +37,26 @@ def kind_flags() -> dict[str, tuple[str, object, object, list[str]]]:
     return out
 
 
-def _default(kind: str, field: str):
-    """The default of a kind's config field."""
+def _field(kind: str, name: str):
+    """The dataclass field ``name`` of a kind's configs (None for a kind whose configs lack it)."""
     for cls in registry.config_classes(kind):
-        if field in cls.__dataclass_fields__:
-            return cls.__dataclass_fields__[field].default
-    return "?"
+        if name in cls.__dataclass_fields__:
+            return cls.__dataclass_fields__[name]
+    return None
+
+
+def _size_bounds():
+    """``(states, size)``: the :class:`~posehmm.configs.fields.Bounds` of ``--states`` (the HMM
+    family's ``num_states``, at least 2) and of ``--size`` (the loosest over the baselines' size
+    fields; each kind's own is checked in :func:`_kind_options`)."""
+    from ..configs import fields
+
+    states = [fields.bounds(f) for k in registry.kinds() if registry.info(k).uses_states
+              and (f := _field(k, "num_states")) is not None]
+    sizes = [fields.bounds(f) for k in registry.kinds() if not registry.info(k).uses_states
+             and (f := _field(k, registry.info(k).size)) is not None]
+    return (states[0]._replace(low=max(2, max(b.low for b in states)), high=min(b.high for b in states)),
+            sizes[0]._replace(low=min(b.low for b in sizes), high=max(b.high for b in sizes)))
 
 
 def _for_kinds(kinds: list[str]) -> str:
@@ -76,16 +91,23 @@ def register(sub) -> None:
                         "per-epoch losses, D accuracy, gradient norms, the hyperparameters' distance from the HHMM-M "
                         "start, generated-sample statistics against the data, velocity spectra) and "
                         "adversarial_log.png (its curves); a new or empty folder, or --force")
-    f.add_argument("--states", type=int_at_least(2), default=10,
-                   help=f"number of hidden states Q, >= 2 (default 10; "
+    from ..configs import fields
+    from ..configs.hmm import MAX_SEED
+
+    states_bounds, size_bounds = _size_bounds()
+    f.add_argument("--states", default=10, **bounded_type(states_bounds),
+                   help=f"number of hidden states Q, {fields.describe(states_bounds).removeprefix('be an int ')} "
+                        f"(default 10; "
                         f"{', '.join(k for k in registry.kinds() if registry.info(k).uses_states)}; the baselines "
                         f"have their own size: --size)")
     sized = [k for k in registry.kinds() if not registry.info(k).uses_states]
-    f.add_argument("--size", type=int_at_least(1), default=None, metavar="N",
-                   help="the size of a baseline: " + "; ".join(f"{k}: {registry.info(k).size} (default "
-                                                               f"{_default(k, registry.info(k).size)})" for k in sized))
+    f.add_argument("--size", default=None, metavar="N", **bounded_type(size_bounds),
+                   help="the size of a baseline: " + "; ".join(
+                       f"{k}: {registry.info(k).size}" + (f" (default {fld.default})"
+                                           if (fld := _field(k, registry.info(k).size)) else "") for k in sized))
     f.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write (.npz)")
-    f.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the initialisation (default 0)")
+    f.add_argument("--seed", default=0, **bounded_type(fields.Bounds("int", 0, MAX_SEED)),
+                   help=f"random seed of the initialisation, an int in [0, {MAX_SEED}] (default 0)")
     f.add_argument("--fps", type=positive_float, default=30.0, help="model frame rate after downsampling (default 30)")
     f.add_argument("--window", type=int_at_least(2), default=None,
                    help="cut sequences into windows of this many frames (default: whole sequences)")
@@ -106,7 +128,11 @@ def _kind_options(args, kind: str, out: Path) -> dict:
         if entry.uses_states:
             sized = [k for k in registry.kinds() if not registry.info(k).uses_states]
             raise InvalidValueError(f"--size: only for the baselines {', '.join(sized)}; {kind} uses --states")
-        options[entry.size] = args.size
+        from ..configs import fields
+
+        f = _field(kind, entry.size)
+        options[entry.size] = args.size if f is None else fields.coerce(f"--size (the {entry.size} of {kind})",
+                                                                        args.size, fields.bounds(f))
     if args.scale_floor is not None and not args.centre:
         raise InvalidValueError("--scale-floor: only with --centre")
     refused: dict[str, list[str]] = {}

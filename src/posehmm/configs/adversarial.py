@@ -81,7 +81,7 @@ class AdversarialConfig:
     decay_rate: float = option(0.9, low=0.0, low_open=True)
     decay_every: int = option(10, low=1, high=1_000_000)
     log_scale_factor: float = option(0.1, low=0.0, low_open=True)
-    momentum: float = option(0.1, low=0.0, high=1.0)
+    momentum: float = option(0.1, low=0.0, high=1.0, high_open=True)
     clip: float = option(1.0, low=0.0, low_open=True)
     discriminator_states: int = option(3, low=1, high=MAX_STATES)
     discriminator_init: str = option("fit", choices=("fit", "copy"))
@@ -106,17 +106,11 @@ class AdversarialConfig:
 
     def __post_init__(self):
         check(self)             # plain types; learn a tuple, so the config hashes (a static jit argument)
-        if self.momentum >= 1.0:
-            raise InvalidValueError(f"momentum must be in [0, 1), got {self.momentum}")
         if self.scale_floor > 0 and not self.centre:
             raise InvalidValueError("scale_floor > 0 needs centre=True")
         if self.compare == "mean_path" and self.estimator == "reparam":
             raise InvalidValueError("compare='mean_path' needs estimator 'pathwise' or 'score' (the reparam "
                                     "estimator differentiates the frames' density, which a mean path does not have)")
-
-    def validate(self) -> None:
-        """Every field is checked on construction (:func:`~posehmm.configs.fields.check`); kept for
-        callers that validate explicitly."""
 
     def resume_key(self) -> dict:
         """Fields a resumed run must share with the checkpoint (all but ``epochs``)."""

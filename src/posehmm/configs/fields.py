@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import operator
 from typing import Any, NamedTuple
 
 from ..errors import InvalidValueError
@@ -40,10 +42,12 @@ class Bounds(NamedTuple):
 
     Attributes:
         kind: ``"bool"``, ``"int"``, ``"float"``, ``"str"`` or ``"strs"`` (a tuple of strings).
-        low, high: inclusive limits of a number (None: unbounded); ``low_open`` makes ``low`` exclusive.
+        low, high: inclusive limits of a number (None: unbounded); ``low_open`` / ``high_open`` make
+            them exclusive.
         choices: the accepted strings (of a ``"str"``, or of every element of a ``"strs"``).
         odd: an int that must be odd.
         optional: None is accepted too.
+        empty: a list (``"ints"``, ``"strs"``) may be empty.
     """
 
     kind: str
@@ -53,6 +57,8 @@ class Bounds(NamedTuple):
     choices: tuple[str, ...] | None = None
     odd: bool = False
     optional: bool = False
+    empty: bool = False
+    high_open: bool = False
 
 
 class Flag(NamedTuple):
@@ -79,19 +85,20 @@ def _kind_of(default, choices) -> str:
     raise TypeError(f"option(): no bounds kind for a default of type {type(default).__name__}")
 
 
-def option(default, *, low=None, high=None, low_open: bool = False, choices=None, odd: bool = False,
-           kind: str | None = None, flag: str | None = None, help: str = "", metavar: str | None = None,
-           flag_bounds: dict | None = None):
+def option(default, *, low=None, high=None, low_open: bool = False, high_open: bool = False, choices=None,
+           odd: bool = False, empty: bool = False, kind: str | None = None, why: str = "", flag: str | None = None,
+           help: str = "", metavar: str | None = None, flag_bounds: dict | None = None):
     """A dataclass field with bounds (and optionally a ``posehmm fit`` flag).
 
     ``kind`` is inferred from ``default`` (give it when the default is None: the field then also
-    accepts None). ``flag_bounds`` (keyword arguments of :class:`Bounds` beyond ``kind``) make the
-    flag stricter than the field.
+    accepts None). ``why`` is appended to the message of a value out of bounds. ``flag_bounds``
+    (keyword arguments of :class:`Bounds` beyond ``kind``) make the flag stricter than the field.
     """
     optional = default is None
     kind = kind or _kind_of(default, choices)
-    b = Bounds(kind, low, high, bool(low_open), None if choices is None else tuple(choices), bool(odd), optional)
-    meta = {"bounds": b}
+    b = Bounds(kind, low, high, bool(low_open), None if choices is None else tuple(choices), bool(odd), optional,
+               bool(empty), bool(high_open))
+    meta = {"bounds": b, "why": why}
     if flag is not None:
         fb = None if flag_bounds is None else b._replace(**flag_bounds)
         meta["flag"] = Flag(flag, help, metavar, fb)
@@ -101,6 +108,11 @@ def option(default, *, low=None, high=None, low_open: bool = False, choices=None
 def bounds(field: dataclasses.Field) -> Bounds | None:
     """The :class:`Bounds` of a dataclass field made by :func:`option` (None for any other field)."""
     return field.metadata.get(_KEY, {}).get("bounds")
+
+
+def why(field: dataclasses.Field) -> str:
+    """The reason a field's bounds give, appended to its error message ("" when none)."""
+    return field.metadata.get(_KEY, {}).get("why", "")
 
 
 def flag(field: dataclasses.Field) -> Flag | None:
@@ -122,14 +134,12 @@ def describe(b: Bounds) -> str:
     else:
         what = {"int": "be an odd int" if b.odd else "be an int", "float": "be a finite number",
                 "ints": "be a non-empty list of ints"}[b.kind]
-        if b.low is not None and b.high is not None and not b.low_open:
-            text = f"{what} in [{_num(b.low)}, {_num(b.high)}]"
-        elif b.low is not None and b.high is not None:
-            text = f"{what} in ({_num(b.low)}, {_num(b.high)}]"
+        if b.low is not None and b.high is not None:
+            text = f"{what} in {'(' if b.low_open else '['}{_num(b.low)}, {_num(b.high)}{')' if b.high_open else ']'}"
         elif b.low is not None:
             text = f"{what} {'>' if b.low_open else '>='} {_num(b.low)}"
         elif b.high is not None:
-            text = f"{what} <= {_num(b.high)}"
+            text = f"{what} {'<' if b.high_open else '<='} {_num(b.high)}"
         else:
             text = what
     return text + (" (or None)" if b.optional else "")
@@ -142,31 +152,47 @@ def _num(v) -> str:
 def _in_range(v, b: Bounds) -> bool:
     if b.low is not None and (v <= b.low if b.low_open else v < b.low):
         return False
-    return b.high is None or v <= b.high
+    return b.high is None or (v < b.high if b.high_open else v <= b.high)
 
 
-def coerce(name: str, value, b: Bounds):
+def _is_bool(value) -> bool:
+    """A Python or NumPy bool (NumPy is not imported here: its bools are recognised by their dtype)."""
+    return isinstance(value, bool) or (type(value).__module__ == "numpy" and getattr(value, "dtype", None) is not None
+                                       and value.dtype.kind == "b" and getattr(value, "ndim", 1) == 0)
+
+
+def _as_int(value):
+    """An integral value (Python or NumPy int, or a float with no fraction, as JSON may give) as an
+    exact Python int; None for anything else."""
+    if isinstance(value, numbers.Integral):
+        return operator.index(value)
+    if isinstance(value, numbers.Real):
+        v = float(value)
+        return int(v) if math.isfinite(v) and v.is_integer() else None
+    return None
+
+
+def coerce(name: str, value, b: Bounds, why: str = ""):
     """``value`` as the plain Python type of ``b`` if it is within ``b``, else :class:`InvalidValueError`
-    naming ``name``."""
+    naming ``name`` (with ``why`` appended)."""
     if value is None and b.optional:
         return None
-    bad = InvalidValueError(f"{name} must {describe(b)}, got {value!r}")
+    bad = InvalidValueError(f"{name} must {describe(b)}{f' ({why})' if why else ''}, got {value!r}")
     try:
         if b.kind == "bool":
-            if isinstance(value, bool) or type(value).__name__ == "bool_":
+            if _is_bool(value):
                 return bool(value)
             raise bad
         if b.kind in ("int", "float"):
-            if isinstance(value, (bool, str, bytes)) or type(value).__name__ == "bool_":
-                raise bad
-            v = float(value)
-            if not math.isfinite(v):
+            if _is_bool(value) or isinstance(value, (str, bytes)) or not isinstance(value, numbers.Real):
                 raise bad
             if b.kind == "int":
-                if v != int(v) or abs(v) > 2 ** 62:
+                v = _as_int(value)
+                if v is None or (b.odd and v % 2 == 0):
                     raise bad
-                v = int(v)
-                if b.odd and v % 2 == 0:
+            else:
+                v = float(value)
+                if not math.isfinite(v):
                     raise bad
             if not _in_range(v, b):
                 raise bad
@@ -175,8 +201,8 @@ def coerce(name: str, value, b: Bounds):
             if not isinstance(value, str) or (b.choices is not None and value not in b.choices):
                 raise bad
             return value
-        items = (value,) if isinstance(value, (str, int)) else tuple(value)
-        if not items:
+        items = (value,) if isinstance(value, (str, numbers.Integral)) else tuple(value)
+        if not items and not b.empty:
             raise bad
         if b.kind == "ints":
             return tuple(coerce(name, v, Bounds("int", b.low, b.high)) for v in items)
@@ -195,7 +221,7 @@ def check(config, prefix: str = "") -> None:
     for f in dataclasses.fields(config):
         b = bounds(f)
         if b is not None:
-            object.__setattr__(config, f.name, coerce(prefix + f.name, getattr(config, f.name), b))
+            object.__setattr__(config, f.name, coerce(prefix + f.name, getattr(config, f.name), b, why(f)))
 
 
 def check_values(config_classes, values: dict, *, what: str = "option") -> dict:
@@ -206,8 +232,9 @@ def check_values(config_classes, values: dict, *, what: str = "option") -> dict:
     known: dict[str, Any] = {}
     for cls in classes:
         for f in dataclasses.fields(cls):
-            known.setdefault(f.name, bounds(f))
+            known.setdefault(f.name, f)
     unknown = sorted(set(values) - set(known))
     if unknown:
         raise InvalidValueError(f"unknown {what}(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    return {k: (v if known[k] is None else coerce(k, v, known[k])) for k, v in values.items()}
+    return {k: (v if bounds(known[k]) is None else coerce(k, v, bounds(known[k]), why(known[k])))
+            for k, v in values.items()}

@@ -30,6 +30,8 @@ batch rule). Blocking (:func:`vmap_in_blocks`) likewise applies to the primal on
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -281,9 +283,13 @@ def _smoother_plain(a, pi, ll, m):
     return alphas, log_c, gamma, r1, alphas[:-1].T @ r_next
 
 
-def _smoother_scan_t(n, in_b, a, pi, ll, m):
-    """The smoother in the batch layout: ``(alphas, log_c, gamma, r_next)`` in ``(T, Q, N)`` (``log_c``
-    ``(T, N)``) and ``r1 (Q, N)``, for :func:`_smoother_batched` and :func:`batch_smoother_summed`."""
+def _smoother_scan_t(n, in_b, a, pi, ll, m, *, per_sequence: bool = False):
+    """The smoother over a batch of ``n`` sequences in the time-major layout.
+
+    With ``per_sequence`` (the batch rule of :data:`smoother_kernel`) it returns what
+    :func:`_smoother_plain` returns, each with a leading batch axis; otherwise (for
+    :func:`batch_smoother_summed`) ``(alphas, log_c, gamma, r_next)`` in ``(T, Q, N)`` (``log_c``
+    ``(T, N)``) and ``r1 (Q, N)``."""
     a_b, pi_b, ll_b, m_b = in_b
     q = ll.shape[-1]
     dtype = ll.dtype
@@ -317,16 +323,13 @@ def _smoother_scan_t(n, in_b, a, pi, ll, m):
     beta1, (gamma, r_next) = lax.scan(step, jnp.ones((q, n), dtype), jnp.arange(t_len), reverse=True)
     w0 = lik_t[0] * beta1
     r1 = jnp.minimum(_safe_div(w0, jnp.sum(pi_t.astype(dtype) * w0, axis=0)), big)
-    return alphas, log_c, gamma, r_next, r1
-
-
-def _smoother_batched(n, in_b, a, pi, ll, m):
-    alphas, log_c, gamma, r_next, r1 = _smoother_scan_t(n, in_b, a, pi, ll, m)
+    if not per_sequence:
+        return alphas, log_c, gamma, r_next, r1
     counts = jnp.einsum("tin,tjn->nij", alphas, r_next)           # r_next = 0 at the last frame
     return _back(alphas), log_c.T, _back(gamma), r1.T, counts
 
 
-smoother_kernel = vmap_specialised(_smoother_plain, _smoother_batched)
+smoother_kernel = vmap_specialised(_smoother_plain, partial(_smoother_scan_t, per_sequence=True))
 
 
 def _smoother_summed_plain(a, pi, ll, m):

@@ -46,7 +46,7 @@ def e_step(params: HMMParams, x, mask=None, observed=None, centre=None) -> Suffi
     """Expected sufficient statistics of one sequence ``x (T, D)`` under ``params``.
 
     A building block of jitted learners (``jax.vmap`` it over a padded batch; ``params`` and ``mask``
-    are not validated). The emission log-likelihoods are computed once and go straight into the
+    are not validated, and ``x`` only when it is concrete). The emission log-likelihoods are computed once and go straight into the
     smoother (:func:`posehmm.hmm.kernels.smoother_kernel`); the moments come from ``x`` and the
     smoothed probabilities.
     """

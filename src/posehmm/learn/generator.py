@@ -9,8 +9,16 @@ The adversarial learner moves the generator in an unconstrained parameterisation
 are drawn in log space (log-gamma variates), so :math:`\\log A` stays finite even for small
 :math:`\\eta`, where :math:`A` itself underflows to 0.
 
-Everything here is single-sequence and ``jax.vmap``-ed by :func:`sample_batch`; nothing validates
-traced values.
+This is the one implementation of the HHMM's generative process: :func:`sample_hhmm` (what
+``HHMM.sample`` draws) and :func:`sample_paths` (a fixed :math:`\\theta`, ``GaussianHMM.sample``)
+as well as the adversarial learner's :func:`sample_batch`. The gamma variates come from a
+loop-free Marsaglia-Tsang sampler on pre-drawn noise (:func:`_log_gamma_from_noise`) rather than
+``jax.random.gamma`` / ``loggamma``: those are rejection while-loops that cost seconds of
+compilation per batch shape on CPU (measured when the sampler was written, the reason the
+HHMM's samples were once drawn on the host), and the learner needs every draw as a function of
+noise drawn up front (one uniform draw per batch, no random-number generation inside a loop).
+
+Nothing here validates traced values.
 """
 
 from __future__ import annotations
@@ -44,7 +52,6 @@ __all__ = [
     "prior_score",
     "sequence_hmm",
 ]
-
 
 
 class GeneratorParams(NamedTuple):
@@ -262,8 +269,10 @@ def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int, num_timest
 
 
 def sample_theta(key: jax.Array, hyper: HHMMHyper, num_sequences: int, tied_means=None) -> SequenceParams:
-    """:math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)` alone (the first half of :func:`sample_hhmm`,
-    with the same draws): ``(N, Q, Q)`` and ``(N, Q, D)`` NumPy leaves."""
+    """:math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)` alone, drawn by the one generative process
+    (:func:`sample_hhmm` with one frame; the draws of ``theta`` depend on the length, so they are
+    not those of a longer :func:`sample_hhmm` call with the same key): ``(N, Q, Q)`` and ``(N, Q, D)``
+    NumPy leaves."""
     return sample_hhmm(key, hyper, num_sequences, 1, tied_means=tied_means)[0]
 
 

@@ -27,13 +27,12 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ..params import HHMMHyper, HMMParams, SequenceParams
-from ..priors import dirichlet, gaussian
+from ..configs.hmm import TRANSITION_UPDATES
+from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params
+from ..priors import dirichlet, gaussian, log_prior_terms
 from .em import SufficientStats, e_step
 
 __all__ = ["MapEMResult", "map_em", "batch_stats", "log_prior", "TRANSITION_UPDATES"]
-
-TRANSITION_UPDATES = ("mean", "mode")
 
 
 class MapEMResult(NamedTuple):
@@ -58,25 +57,24 @@ class MapEMResult(NamedTuple):
     num_iterations: jax.Array
 
 
-def batch_stats(hyper: HHMMHyper, theta: SequenceParams, x, mask, observed, centre) -> SufficientStats:
-    """E-step statistics of every sequence, each under its own :math:`\\theta_n`: :func:`~posehmm.learn.em.e_step`
-    vmapped over the sequences and their :math:`(A_n, \\mu_n)` (``observed`` may be None)."""
-    params = HMMParams(hyper.initial_probs, theta.transition_matrix, theta.means, hyper.log_sigma)
-    in_axes = (HMMParams(None, 0, 0, None), 0, 0, None if observed is None else 0, None)
-    return jax.vmap(e_step, in_axes=in_axes)(params, x, mask, observed, centre)
+batch_stats = jax.vmap(e_step, in_axes=(HMMParams(None, 0, 0, None), 0, 0, 0, None))
+"""``batch_stats(params, x, mask, observed, centre) -> SufficientStats``: the E-step statistics of
+every sequence of a padded batch, each under its own :math:`\\theta_n`: :func:`~posehmm.learn.em.e_step`
+vmapped over the sequences and the per-sequence leaves of ``params`` (``hmm_params(hyper, theta)``:
+``pi`` and ``log_sigma`` shared, ``A (N, Q, Q)`` and ``means (N, Q, D)``); ``observed`` may be None."""
 
 
 def log_prior(hyper: HHMMHyper, theta: SequenceParams, *, tie_means, eta_shift=0.0) -> jax.Array:
-    """:math:`\\log P(\\theta \\mid \\hat\\alpha)` summed over the batch (scalar).
+    """:math:`\\log P(\\theta \\mid \\hat\\alpha)` (:func:`posehmm.priors.log_prior`) summed over the batch (scalar).
 
     ``eta_shift`` adds a constant to :math:`\\eta` (1 gives the objective of the posterior-mean
     M-step). With ``tie_means`` (a bool, traced or not) the mean prior is counted once, on
     ``theta.means[0]``.
     """
     eta = hyper.concentration + eta_shift
-    lp_a = jnp.sum(dirichlet.log_density(theta.transition_matrix, eta))
-    lp_each = gaussian.log_density(theta.means, hyper.prior_means, hyper.prior_log_scale)     # (N,)
-    return lp_a + jnp.where(tie_means, lp_each[0], jnp.sum(lp_each))
+    log_a = dirichlet.log_probs(jnp.asarray(theta.transition_matrix, jnp.result_type(eta)))
+    rows, lp_each = log_prior_terms(eta, hyper.prior_means, hyper.prior_log_scale, log_a, theta.means)  # (N, Q), (N,)
+    return jnp.sum(rows) + jnp.where(tie_means, lp_each[0], jnp.sum(lp_each))
 
 
 def _m_step(hyper: HHMMHyper, theta: SequenceParams, stats: SufficientStats, centre, use_mode, tie_means,
@@ -102,7 +100,7 @@ def _map_em(hyper, theta0, x, mask, observed, centre, tol, num_iters, use_mode, 
 
     # One E-step per loop turn (so the compiled program holds a single forward-backward):
     # evaluate J at theta, stop on the iteration budget or the relative change, else M-step.
-    stats_shape = jax.eval_shape(batch_stats, hyper, theta0, x, mask, observed, centre)
+    stats_shape = jax.eval_shape(batch_stats, hmm_params(hyper, theta0), x, mask, observed, centre)
     stats0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), stats_shape)
     steps = jnp.arange(trace_len, dtype=jnp.int32)
 
@@ -111,7 +109,7 @@ def _map_em(hyper, theta0, x, mask, observed, centre, tol, num_iters, use_mode, 
 
     def body(carry):
         theta, _, j_prev, it, trace, _ = carry
-        stats = batch_stats(hyper, theta, x, mask, observed, centre)
+        stats = batch_stats(hmm_params(hyper, theta), x, mask, observed, centre)
         j = objective(stats, theta)
         trace = jnp.where(steps >= it, j, trace)
         small = jnp.abs(j - j_prev) <= tol * jnp.abs(j_prev)
@@ -175,5 +173,5 @@ def map_em(hyper: HHMMHyper, theta0: SequenceParams, x, mask, observed, centre, 
 @jax.jit
 def eq18_objective(hyper: HHMMHyper, theta: SequenceParams, x, mask, centre, tie_means) -> jax.Array:
     """Eq. (18) at ``(theta, hyper)``: :math:`\\sum_n \\log P(X_n\\mid\\theta_n,\\hat\\theta) + \\log P(\\theta\\mid\\hat\\alpha)`."""
-    stats = batch_stats(hyper, theta, x, mask, None, centre)
+    stats = batch_stats(hmm_params(hyper, theta), x, mask, None, centre)
     return jnp.sum(stats.log_likelihood) + log_prior(hyper, theta, tie_means=tie_means)

@@ -16,6 +16,7 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import numpy as np
 
+from .._deprecation import moved
 from .._progress import progress_bar
 from ..errors import InvalidValueError
 from ..params import SequenceParams
@@ -28,12 +29,14 @@ class FitInfo(NamedTuple):
 
     Attributes:
         method: ``"hhmm-m"``, ``"hmm"``, ...
-        objective: the objective after every iteration (eq. 18 for HHMM-M; the log-likelihood
-            before each update for Baum-Welch).
+        objective: the objective after every iteration (eq. 18 for HHMM-M, maximised; the
+            log-likelihood before each update for Baum-Welch; for a baseline its training loss per
+            epoch or step, minimised).
         num_iterations: outer iterations.
         converged: stopped on the tolerance rather than the iteration limit.
         seconds: wall time, compilation included.
-        details: the learner's own info record (:class:`~posehmm.learn.empirical_bayes.EBInfo`, ...).
+        details: the learner's own info record (:class:`~posehmm.learn.empirical_bayes.EBInfo`, ...;
+            a dict of notes for a baseline; not stored in model files).
     """
 
     method: str
@@ -183,3 +186,7 @@ def iteration_bar(desc: str, callback=None, progress: bool = False, first: int =
         yield step
     finally:
         bar.close()
+
+
+__getattr__ = moved(__name__, {"centre_on_observed": "posehmm.transform:centre_on_observed",
+                               "Offset": "posehmm.transform:Offset"})

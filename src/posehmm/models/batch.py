@@ -22,7 +22,7 @@ from ..hmm.inference import posteriors
 from ..params import HMMParams
 from ..transform import Offset, SequenceTransform
 
-__all__ = ["Batch", "prepare", "impute", "restore", "as_lists"]
+__all__ = ["Batch", "prepare", "impute", "restore", "as_lists", "require_mask"]
 
 
 class Batch(NamedTuple):
@@ -62,7 +62,8 @@ def prepare(sequences, observed, emission_dim: int, dtype, transform: SequenceTr
         if len(sequences) != len(observed):
             raise ShapeError(f"got {len(sequences)} sequences but {len(observed)} observed masks")
         pairs = [check_missing(f"sequences[{n}]", s, o) for n, (s, o) in enumerate(zip(sequences, observed))]
-        seqs = check_sequences([p[0] for p in pairs], emission_dim=emission_dim)
+        # float64 before the transform, whatever the input's float type (the transform computes in float64)
+        seqs = check_sequences([p[0].astype(np.float64) for p in pairs], emission_dim=emission_dim)
         obs = [p[1] for p in pairs]
     offsets = None
     if not transform.identity:
@@ -97,5 +98,6 @@ def restore(out, batch: Batch, transform: SequenceTransform, xs, observed) -> li
 
 
 def require_mask(observed) -> None:
+    """``reconstruct``'s check that a mask of the observed entries was given."""
     if observed is None:
         raise InvalidValueError("reconstruct needs an observed mask (T, D)")

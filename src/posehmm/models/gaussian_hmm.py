@@ -54,7 +54,6 @@ class GaussianHMM(MotionModel):
     (:class:`~posehmm.models.hhmm.FitInfo`), ``kind = "hmm"``, ``preprocessing``, ``extra``.
     """
 
-
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = HMMConfig(num_states=num_states, **config)
         self.dtype = dtype

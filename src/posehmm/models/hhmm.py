@@ -25,12 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._deprecation import moved
 from .._random import as_key
 from .._validate import check_hyper, check_sample_args
 from ..errors import InvalidValueError, ShapeError
 from ..hmm.batch import check_sequences
 from ..learn.empirical_bayes import EBConfig, fit_empirical_bayes
-from ..learn.generator import sample_hhmm, sample_theta
+from ..learn import generator
 from ..learn.map_em import map_em
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
@@ -254,7 +255,7 @@ class HHMM(MotionModel):
             if int(num_samples) < 1:
                 raise InvalidValueError(f"num_samples must be >= 0, got {num_samples}")
             s = int(num_samples)
-            draws = sample_theta(key, self.hyper, s * n, self.tied_means)
+            draws = generator.sample_theta(key, self.hyper, s * n, self.tied_means)
             lls = np.stack([np.asarray(batch_log_likelihood(
                 self.hyper, self._theta_batch(n, SequenceParams(*(jnp.asarray(v[i * n:(i + 1) * n], self._dtype())
                                                                   for v in draws))), x, mask, o))
@@ -277,8 +278,8 @@ class HHMM(MotionModel):
         """
         self._require_fitted()
         num_sequences, num_timesteps = check_sample_args(num_sequences, num_timesteps)
-        theta, states, x = sample_hhmm(as_key(key), self.hyper, num_sequences, num_timesteps,
-                                       tied_means=self.tied_means)
+        theta, states, x = generator.sample_hhmm(as_key(key), self.hyper, num_sequences, num_timesteps,
+                                                 tied_means=self.tied_means)
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
@@ -357,7 +358,7 @@ class AdversarialHHMM(HHMM):
         adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs", "centre", "scale_floor"}
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
         AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1),
-                          **self.adversarial_options).validate()        # bad options fail now, not after HHMM-M
+                          **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
         super().__init__(num_states, dtype=dtype, **config)
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
@@ -411,3 +412,7 @@ class AdversarialHHMM(HHMM):
         self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in LOSS_FIELDS}
         self.extra.update({f"adversarial_{k}": np.asarray(v) for k, v in info.diagnostics.items()})
         return self
+
+
+__getattr__ = moved(__name__, {"sample_theta": "posehmm.learn.generator:sample_theta",
+                               "sample_sequences": "posehmm.learn.generator:sample_paths"})

@@ -1,11 +1,19 @@
 """Conjugate priors of the hierarchical HMM: Dirichlet rows of ``A`` and Gaussian state means, and
-:func:`log_prior`, the one :math:`\\log P(\\theta \\mid \\hat\\alpha)` that MAP-EM and the HHMM-A
-generator both use."""
+:func:`log_prior`, the one :math:`\\log P(\\theta \\mid \\hat\\alpha)`: MAP-EM sums its terms
+(:func:`log_prior_terms`) over a batch, the HHMM-A generator differentiates it."""
 
 from . import dirichlet as dirichlet
 from . import gaussian as gaussian
 
-__all__ = ["dirichlet", "gaussian", "log_prior"]
+__all__ = ["dirichlet", "gaussian", "log_prior", "log_prior_terms"]
+
+
+def log_prior_terms(concentration, prior_means, prior_log_scale, log_transition, means):
+    """The two parts of :func:`log_prior`: ``(dirichlet (..., Q), gaussian (...))``, the
+    log-density of every row of :math:`A` and of all the means of each :math:`\\theta` (MAP-EM sums
+    them over a batch, counting a tied mean prior once)."""
+    return (dirichlet.log_density_of_logs(log_transition, concentration),
+            gaussian.log_density(means, prior_means, prior_log_scale))
 
 
 def log_prior(concentration, prior_means, prior_log_scale, log_transition, means):
@@ -23,5 +31,5 @@ def log_prior(concentration, prior_means, prior_log_scale, log_transition, means
     """
     import jax.numpy as jnp
 
-    lp_a = jnp.sum(dirichlet.log_density_of_logs(log_transition, concentration), axis=-1)
-    return lp_a + gaussian.log_density(means, prior_means, prior_log_scale)
+    rows, gauss = log_prior_terms(concentration, prior_means, prior_log_scale, log_transition, means)
+    return jnp.sum(rows, axis=-1) + gauss

@@ -20,6 +20,7 @@ from ..errors import InvalidValueError, ShapeError
 __all__ = [
     "log_density",
     "log_density_of_logs",
+    "log_probs",
     "log_concentration_score",
     "posterior_mean",
     "posterior_mode",
@@ -41,8 +42,13 @@ def log_density(probs, concentration) -> jax.Array:
         ``(...)`` log-densities.
     """
     eta = jnp.asarray(concentration)
-    p = jnp.asarray(probs, eta.dtype)
-    return log_density_of_logs(jnp.where(p > 0, jnp.log(jnp.where(p > 0, p, 1.0)), -jnp.inf), eta)
+    return log_density_of_logs(log_probs(jnp.asarray(probs, eta.dtype)), eta)
+
+
+def log_probs(probs) -> jax.Array:
+    """``log(probs)``, ``-inf`` where a probability is 0, with a finite gradient everywhere."""
+    p = jnp.asarray(probs)
+    return jnp.where(p > 0, jnp.log(jnp.where(p > 0, p, 1.0)), -jnp.inf)
 
 
 def log_density_of_logs(log_probs, concentration) -> jax.Array:

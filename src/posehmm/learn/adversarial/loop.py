@@ -124,8 +124,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     if unknown:
         raise InvalidValueError(f"fit_adversarial: unknown option(s) {sorted(unknown)}")
     cfg = AdversarialConfig(discriminator=discriminator, epochs=int(epochs), batch_size=int(batch_size),
-                            **config)
-    cfg.validate()
+                            **config)                   # checks every field
     if resume and checkpoint_dir is None:
         raise InvalidValueError("fit_adversarial: resume=True needs checkpoint_dir")
     ckpt = Path(checkpoint_dir) / CHECKPOINT_NAME if checkpoint_dir is not None else None
@@ -167,9 +166,8 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     step_cfg = dataclasses.replace(cfg, epochs=1)  # the step does not depend on the epoch count: one compile
     if resume and ckpt.exists():
         state, history, start, gen_start = load_checkpoint(ckpt, template_state(cfg, gen, d, steps), meta)
-        algo = trainer(step_cfg, steps_per_epoch=steps, start=gen_start)
-    else:
-        algo = trainer(step_cfg, steps_per_epoch=steps, start=gen_start)
+    algo = trainer(step_cfg, steps_per_epoch=steps, start=gen_start)
+    if not (resume and ckpt.exists()):
         state = algo.init(gen, init_discriminator(k_init, gen, x_view, m, cfg, seed=int(seed)))
     x_dev, m_dev, x_view_dev = jnp.asarray(x), jnp.asarray(m), jnp.asarray(x_view)
     k_diag = jax.random.fold_in(root, 0x5EED)      # the same draws every epoch: smooth curves
