@@ -52,20 +52,27 @@ def _module_name(path: Path) -> str:
     return ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
 
 
+def _package(path: Path, module: str) -> list[str]:
+    return module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+
+
+def _from_module(node: ast.ImportFrom, package: list[str]) -> str:
+    """The absolute module a ``from X import ...`` statement imports from (relative levels resolved)."""
+    if node.level:
+        base = package[: len(package) - node.level + 1]
+        return ".".join(base + ([node.module] if node.module else []))
+    return node.module or ""
+
+
 def _imports(path: Path, module: str | None = None) -> list[tuple[int, str]]:
     """``(line, posehmm.module)`` for every import of the package in ``path``, at any depth."""
-    module = module or _module_name(path)
-    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    package = _package(path, module or _module_name(path))
     out = []
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] == "posehmm"]
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package[: len(package) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
+            mod = _from_module(node, package)
             if mod.split(".")[0] != "posehmm":
                 continue
             if node.module is None or mod == "posehmm":    # from .. import registry / from posehmm import cli
@@ -158,7 +165,7 @@ def _private_uses(path: Path, module: str | None = None) -> list[str]:
     ``path`` imports (``from x import _y``) or reaches through an imported module (``mod._y``).
     Private modules themselves (``posehmm._validate``) are fine; so is NamedTuple API."""
     module = module or _module_name(path)
-    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    package = _package(path, module)
     tree = ast.parse(path.read_text(), str(path))
     aliases: dict[str, str] = {}
     out = []
@@ -168,11 +175,7 @@ def _private_uses(path: Path, module: str | None = None) -> list[str]:
 
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package[: len(package) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
+            mod = _from_module(node, package)
             if mod.split(".")[0] != "posehmm":
                 continue
             for a in node.names:
