@@ -77,3 +77,29 @@ def test_moved_names_warn_and_still_work():
         warnings.simplefilter("error")
         with pytest.raises(AttributeError):
             base.nothing_here
+
+
+def test_a_model_file_with_a_stored_value_out_of_bounds_is_refused_naming_the_file(tmp_path):
+    import json
+
+    from posehmm.errors import ModelFileError
+    from posehmm.models import GaussianHMM, load
+    from posehmm.baselines import CRBM
+
+    rng = np.random.default_rng(0)
+    seqs = [rng.normal(size=(30, 2)) for _ in range(3)]
+    for model, field, bad in ((GaussianHMM(num_states=2, max_iter=2).fit(seqs), "n_init", 10 ** 6),
+                              (CRBM(num_hidden=3, num_epochs=1, order=1, num_seed_windows=2).fit(seqs, progress=False),
+                               "num_gibbs", 10 ** 9)):
+        path = tmp_path / f"{model.kind}.npz"
+        model.save(path)
+        with np.load(path, allow_pickle=False) as z:
+            arrays = dict(z.items())
+        key = next(k for k in arrays if "meta" in k)
+        meta = json.loads(str(arrays[key]))
+        params = meta["config"]["params"] if model.kind == "crbm" else meta["config"]
+        params[field] = bad
+        arrays[key] = np.array(json.dumps(meta))
+        np.savez(path, **arrays)
+        with pytest.raises(ModelFileError, match=rf"{path.name}: stored config: .*{field} must be an int"):
+            load(path)

@@ -224,6 +224,8 @@ class Baseline(MotionModel):
             return cls.from_arrays(arrays, config)
         except ModelFileError as exc:
             raise ModelFileError(f"{path}: {exc}") from None
+        except InvalidValueError as exc:                  # a stored config value out of its bounds
+            raise ModelFileError(f"{path}: stored config: {exc}") from None
 
     @classmethod
     def load(cls, path):

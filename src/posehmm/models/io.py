@@ -143,8 +143,13 @@ def file_config(path, meta: dict, config_class) -> tuple[int, int, dict]:
     config = meta.get("config") or {}
     if not isinstance(config, dict):
         raise ModelFileError(f"{path}: config must be a JSON object")
+    from ..configs.fields import check_values
+
     known = set(config_class.__dataclass_fields__)
-    return q, d, {k: v for k, v in config.items() if k in known}
+    try:
+        return q, d, check_values(config_class, {k: v for k, v in config.items() if k in known})
+    except InvalidValueError as exc:
+        raise ModelFileError(f"{path}: stored config: {exc}") from None
 
 
 def file_fit_info(meta: dict):
