@@ -159,7 +159,7 @@ BAD_FLAGS = [
     (["animate", "x.amc", "--out", "a.gif", "--dpi", "1"], "--dpi must be between 20 and 1200, got 1"),
     (["animate", "x.amc", "--out", "a.gif", "--fps", "0"], "--fps must be > 0"),
     (["sample", "--model", "m.npz", "--out", "d", "--num", "0"], "--num must be >= 1"),
-    (["evaluate", "synthesis", "--model", "m.npz", "--frames", "3"], "--frames must be >= 7"),
+    (["evaluate", "synthesis", "--model", "m.npz", "--frames", "3"], "--frames must be between 7 and 10000, got 3"),
     (["score", "--model", "m.npz", "demo", "--mc", "-1"], "--mc must be >= 0"),
     (["data", "info", "x.amc", "--fps", "nan"], "--fps/--frame-rate must be > 0"),
     (["reproduce", "--data-dir", ".", "--out", "r", "--seeds", "-1"], "--seeds must be >= 0"),

@@ -54,8 +54,13 @@ def enable_x64() -> None:
 
     The ``posehmm`` command calls it before every command that computes, so its numbers are
     float64 (the paper's protocol and the tests' oracles). Library functions never flip it; a
-    Python user decides, as with any JAX program.
+    Python user decides, as with any JAX program. Before JAX is imported it only sets
+    ``JAX_ENABLE_X64``, which JAX reads when it is imported, so a command that refuses its flags
+    never pays for importing JAX.
     """
+    if "jax" not in sys.modules:
+        os.environ["JAX_ENABLE_X64"] = "1"
+        return
     import jax
 
     jax.config.update("jax_enable_x64", True)

@@ -8,8 +8,11 @@ Output policy (stated in every command's ``--help`` and the README):
   ``.gif``/``.mp4``/``.png`` animation; a folder for ``sample`` and ``reproduce``);
 * an existing output is replaced only with ``--force`` (``fit --resume`` continues, and so
   replaces, the model it names);
-* every output is written to a temporary name beside it and renamed into place when complete
-  (folders included), so an error or Ctrl-C leaves no partial output.
+* every output is written to a temporary name beside it and all of a command's outputs are renamed
+  into place together when it succeeds (folders included), so an error, Ctrl-C, SIGTERM or SIGHUP
+  leaves none of them; a folder being replaced is never missing;
+* an output is claimed for the whole run: a second command writing it is refused at once;
+* an output that is a symbolic link stays one: what it points to is replaced.
 
 Everything here is plain Python: it runs before JAX is imported.
 """
@@ -21,7 +24,8 @@ import os
 from pathlib import Path
 
 POLICY = ("Outputs: never one of the inputs; the extension must match what is written; an existing output is "
-          "replaced only with --force; written to a temporary name and renamed into place when complete.")
+          "replaced only with --force; written to temporary names and renamed into place together when the "
+          "command succeeds; one command at a time per output.")
 
 
 def _number(kind, text: str, flag_check, what: str):
@@ -50,6 +54,17 @@ def int_between(low: int, high: int):
 
     parse.__name__ = f"int in [{low}, {high}]"
     return parse
+
+
+from ..configs.hmm import MAX_SEED  # noqa: E402 - the generator's range: a signed 64-bit integer
+
+
+def seed_type(text: str) -> int:
+    """argparse type: a seed, an int in ``[0, 2**63 - 1]``."""
+    return _number(int, text, lambda v: 0 <= v <= MAX_SEED, f"between 0 and {MAX_SEED} (2**63 - 1)")
+
+
+seed_type.__name__ = "seed"
 
 
 def positive_float(text: str) -> float:
@@ -118,10 +133,9 @@ def add_json(parser, what: str = "the result") -> None:
                         help=f"{what} as JSON: on stdout (bare --json or '-') or written to OUT.json")
 
 
-def add_quiet(parser) -> None:
+def add_quiet(parser, help: str = "no progress bars on stderr") -> None:
     """``--quiet`` (alias ``--no-progress``): no progress bars on stderr."""
-    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
-                        help="no progress bars on stderr")
+    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true", help=help)
 
 
 def add_force(parser) -> None:
@@ -129,15 +143,37 @@ def add_force(parser) -> None:
 
 
 def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` are one file, however spelled (links, ``..``, absolute or not)."""
     try:
-        return a.exists() and b.exists() and os.path.samefile(a, b)
+        return os.path.samefile(a, b)
     except OSError:
-        return False
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _entry(path) -> str:
+    """The real path of the directory entry ``path`` names (its folder resolved, not a final link)."""
+    p = os.path.abspath(path)
+    return os.path.join(os.path.realpath(os.path.dirname(p)), os.path.basename(p))
+
+
+def _inside(path, folder) -> bool:
+    """Whether ``path`` (the entry itself, or what it points to) lies inside ``folder``."""
+    root = os.path.realpath(folder)
+    for p in {_entry(path), os.path.realpath(path)}:
+        if p == root or p.startswith(root.rstrip(os.sep) + os.sep):
+            return True
+    return False
 
 
 def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=(), force: bool = False,
                  folder: bool = False, hint: str = "") -> Path:
-    """Check an output path against the policy above; returns it as a :class:`~pathlib.Path`.
+    """Check an output path against the policy above and claim it for this command (see
+    :func:`posehmm._files.claim`: a second process writing it is refused); returns it as a
+    :class:`~pathlib.Path`.
+
+    Inputs are compared as files, not spellings (links, hard links, ``..``, absolute paths); an
+    input entry inside an output folder (a link there included) counts as inside it. An output
+    that is a symbolic link stays one: what it points to is checked and replaced.
 
     Args:
         flag: the option that named it (for the message).
@@ -147,31 +183,50 @@ def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=()
         folder: the output is a folder (it may exist empty without ``--force``).
         hint: appended to the message of a wrong extension.
     """
+    from .._files import OutputClaimedError, claim, output_target
     from ..errors import InvalidValueError
 
     p = Path(path)
-    if p.is_dir() and not folder:
-        raise InvalidValueError(f"{flag} {p} is a directory; give a file name")
+    target = output_target(p)
+    link = " (a symbolic link to it)" if target != p else ""
+    if target.is_dir() and not folder:
+        raise InvalidValueError(f"{flag} {p} is a directory{link}; give a file name")
     if suffixes is not None and p.suffix.lower() not in suffixes:
         raise InvalidValueError(f"{flag} {p}: expected a {' or '.join(suffixes)} file name "
                                 f"(got {p.suffix or 'no extension'!r}){hint}")
     for src in inputs:
-        if src is None:
+        if src is None or str(src) == "-":
             continue
-        if _same_file(p, Path(src)) or p.resolve() == Path(src).resolve():
+        if os.path.lexists(p) and (_same_file(p, Path(src)) or _entry(p) == _entry(src)):
             raise InvalidValueError(f"{flag} {p} is one of the inputs; posehmm never writes over its inputs")
-        if folder and Path(src).resolve().is_relative_to(p.resolve()):
+        if folder and os.path.isdir(target) and _inside(src, target):
             raise InvalidValueError(f"{flag} {p} holds the input {src}; posehmm never writes over its inputs")
-    if folder:
-        if p.exists() and not p.is_dir():
-            raise InvalidValueError(f"{flag} {p} exists and is not a folder")
-        if p.is_dir() and any(p.iterdir()) and not force:
-            raise InvalidValueError(f"{flag} {p} exists and is not an empty directory; choose a new one or pass --force")
-    elif p.exists() and not force:
-        raise InvalidValueError(f"{flag} {p} exists; choose a new name or pass --force to replace it")
-    if not (p.parent if str(p.parent) else Path(".")).is_dir():
-        raise InvalidValueError(f"{flag} {p}: the folder {p.parent} does not exist")
+    _check_absent(flag, p, target, folder, force)
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise InvalidValueError(f"{flag} {p}: the folder {parent} does not exist")
+    try:
+        claim(p, flag)
+    except OutputClaimedError as exc:
+        raise InvalidValueError(str(exc)) from None
+    _check_absent(flag, p, target, folder, force)     # again: a writer may have finished before the claim
     return p
+
+
+def _check_absent(flag: str, p: Path, target: Path, folder: bool, force: bool) -> None:
+    """Refuse an existing output (``lexists``: a dangling link counts) unless ``force``."""
+    from ..errors import InvalidValueError
+
+    if folder:
+        if os.path.lexists(target) and not target.is_dir():
+            raise InvalidValueError(f"{flag} {p} exists and is not a folder")
+        if target.is_dir() and any(target.iterdir()) and not force:
+            raise InvalidValueError(f"{flag} {p} exists and is not an empty directory; choose a new one or pass --force")
+        if os.path.islink(p) and not target.exists() and not force:
+            raise InvalidValueError(f"{flag} {p} exists (a dangling symbolic link); choose a new name or pass --force")
+    elif os.path.lexists(p) and not force:
+        what = " (a dangling symbolic link)" if not p.exists() else ""
+        raise InvalidValueError(f"{flag} {p} exists{what}; choose a new name or pass --force to replace it")
 
 
 def check_json_output(args, inputs=()) -> None:

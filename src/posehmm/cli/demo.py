@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._options import POLICY, add_force, add_quiet, check_output, int_at_least
+from ._options import POLICY, add_force, add_quiet, check_output, int_between, seed_type
 
 
 def register(sub) -> None:
@@ -11,9 +11,10 @@ def register(sub) -> None:
                                    "walking of three subjects, print their held-out per-frame log-likelihoods "
                                    "on a fourth subject side by side, and write an animation of motion "
                                    "sampled from the HHMM. " + POLICY)
-    p.add_argument("--states", type=int_at_least(2), default=6, help="number of hidden states Q (default 6)")
-    p.add_argument("--seed", type=int_at_least(0), default=0, help="random seed (default 0)")
-    p.add_argument("--frames", type=int_at_least(2), default=60, help="frames per sampled sequence (default 60)")
+    p.add_argument("--states", type=int_between(2, 100), default=6, help="number of hidden states Q, 2 to 100 (default 6)")
+    p.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 to 2**63 - 1 (default 0)")
+    p.add_argument("--frames", type=int_between(2, 10_000), default=60,
+                   help="frames per sampled sequence, 2 to 10000 (default 60)")
     p.add_argument("--out", default="posehmm-demo.gif", help="animation file (.gif, .mp4 or .png; default "
                                                              "posehmm-demo.gif)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
@@ -83,5 +84,8 @@ def run(args) -> int:
         if args.open:
             import webbrowser
 
+            from .._files import commit_outputs
+
+            commit_outputs()
             webbrowser.open(page.resolve().as_uri())
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_at_least
+from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_between, seed_type
 
 PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
 
@@ -43,11 +43,13 @@ def register(sub) -> None:
     sy = evs.add_parser("synthesis", help="generate motion and score its diversity (average largest SSIM, MMD)",
                         description=POLICY)
     common(sy, files_required=False)
-    sy.add_argument("--num", type=int_at_least(2), default=100, help="number of generated sequences (default 100)")
-    sy.add_argument("--frames", type=int_at_least(7), default=None,
-                    help="frames per generated sequence, >= 7 for SSIM (default: the pipeline's window, else 60)")
+    sy.add_argument("--num", type=int_between(2, 1000), default=100,
+                    help="number of generated sequences, 2 to 1000: SSIM compares every pair (default 100)")
+    sy.add_argument("--frames", type=int_between(7, 10_000), default=None,
+                    help="frames per generated sequence, 7 (for SSIM) to 10000 (default: the pipeline's window, "
+                         "else 60)")
     sy.add_argument("--reference", nargs="+", metavar="FILES", help="reference (training) motion files")
-    sy.add_argument("--seed", type=int_at_least(0), default=0, help="random seed (default 0)")
+    sy.add_argument("--seed", type=seed_type, default=0, help="random seed, 0 to 2**63 - 1 (default 0)")
     sy.set_defaults(func=run_synthesis, x64=True)
 
 

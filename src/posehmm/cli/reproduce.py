@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._options import POLICY, add_force, int_at_least
+from ._options import POLICY, add_force, add_quiet, int_at_least, seed_type
 
 
 def register(sub) -> None:
@@ -24,7 +24,7 @@ def register(sub) -> None:
                          "aliases ml, adversarial)")
     rp.add_argument("--states", nargs="+", type=int_at_least(2), help="Q values of the sweep (Fig. 1)")
     rp.add_argument("--table-states", type=int_at_least(2), help="Q used for the tables (default 10)")
-    rp.add_argument("--seeds", nargs="+", type=int_at_least(0), help="seeds (default 0 1 2; --quick: 0)")
+    rp.add_argument("--seeds", nargs="+", type=seed_type, help="seeds (default 0 1 2; --quick: 0)")
     rp.add_argument("--epochs", type=int_at_least(1), help="adversarial epochs per HHMM-A fit")
     rp.add_argument("--baseline-seeds", type=int_at_least(1), metavar="N",
                     help="run the baselines (crbm erd gpdm tsbn) on the first N seeds (default 3: every default seed)")
@@ -35,6 +35,7 @@ def register(sub) -> None:
                     help="run up to N actions at once in worker processes (default 1; the numbers do not depend on it)")
     rp.add_argument("--figure-format", choices=("png", "pdf", "svg"), default="png",
                     help="format of Fig. 1 and the reconstruction figures: png (raster, default) or pdf/svg (vector)")
+    add_quiet(rp, "no progress lines on stderr")
     add_force(rp)
     rp.set_defaults(func=run_reproduce, x64=True)
 
@@ -59,8 +60,14 @@ def _baseline_options(items: list[str]) -> dict:
     return out
 
 
-def run_reproduce(args) -> int:
+def _log(args):
+    """Where the progress lines go: stderr, or nowhere with ``--quiet``."""
     import sys
+
+    return None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+
+
+def run_reproduce(args) -> int:
     from dataclasses import replace
 
     from .._files import atomic_dir
@@ -101,14 +108,12 @@ def run_reproduce(args) -> int:
     cfg.validate()
     out = check_output("--out", args.out, suffixes=None, inputs=[args.data_dir], force=args.force, folder=True)
     with atomic_dir(out) as tmp:
-        results = reproduce(args.data_dir, tmp, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
+        results = reproduce(args.data_dir, tmp, cfg, log=_log(args))
     print(f"wrote {args.out}/tables.md, results.json, CSVs and figures in {results['seconds']:.0f} s")
     return 0
 
 
 def _run_loso(args) -> int:
-    import sys
-
     from .._files import atomic_dir
     from ..experiments.loso import LosoConfig, run_loso, write_loso
     from ._options import check_output
@@ -127,7 +132,7 @@ def _run_loso(args) -> int:
     cfg.validate()
     out = check_output("--out", args.out, suffixes=None, inputs=[args.data_dir], force=args.force, folder=True)
     with atomic_dir(out) as tmp:
-        results = run_loso(args.data_dir, cfg, log=lambda s: print(s, file=sys.stderr, flush=True))
+        results = run_loso(args.data_dir, cfg, log=_log(args))
         write_loso(tmp, results)
     print(f"wrote {args.out}/tables_loso.md and loso.json in {results['seconds']:.0f} s")
     return 0

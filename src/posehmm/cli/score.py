@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_at_least
+from ._options import POLICY, add_force, add_json, add_quiet, check_json_output, int_between, seed_type
+
+MAX_MC = 1000
+"""Most Monte Carlo draws of ``--mc`` (the draws for every sequence are held at once: S x N parameter sets)."""
 
 
 def register(sub) -> None:
@@ -13,9 +16,9 @@ def register(sub) -> None:
     s.add_argument("files", nargs="+", metavar="FILES", help="motion files or 'demo'")
     s.add_argument("--asf", help="ASF skeleton for AMC files")
     s.add_argument("--no-adapt", action="store_true", help="HHMM: score at the prior mean instead of adapting")
-    s.add_argument("--mc", type=int_at_least(0), default=0, metavar="S",
-                   help="HHMM: Monte Carlo estimate over S draws theta ~ prior (needs --seed)")
-    s.add_argument("--seed", type=int_at_least(0), default=0, help="seed of the Monte Carlo draws (default 0)")
+    s.add_argument("--mc", type=int_between(0, MAX_MC), default=0, metavar="S",
+                   help=f"HHMM: Monte Carlo estimate over S draws theta ~ prior, S <= {MAX_MC} (uses --seed)")
+    s.add_argument("--seed", type=seed_type, default=0, help="seed of the Monte Carlo draws, 0 to 2**63 - 1 (default 0)")
     add_json(s, "the scores (default: a text summary)")
     add_quiet(s)
     add_force(s)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ._common import DEMO
-from ._options import POLICY, add_force, add_quiet, check_output, int_at_least
+from ._options import POLICY, add_force, add_quiet, check_output, int_between, seed_type
 
 PARTS = ("left_leg", "right_leg", "left_arm", "right_arm", "torso", "head")
 MODEL_SUFFIX = ".npz"
@@ -24,16 +24,16 @@ def register(sub) -> None:
     v.add_argument("inputs", nargs="+", metavar="FILES_OR_MODEL", help="motion files and/or model files (.npz)")
     v.add_argument("--out", required=True, metavar="PAGE.html", help="the page to write (.html)")
     v.add_argument("--asf", help="ASF skeleton for AMC files (default: NN.asf beside each file)")
-    v.add_argument("--num", type=int_at_least(1), default=3, help="samples per model (default 3)")
-    v.add_argument("--frames", type=int_at_least(2), default=120,
-                   help="frames per sample, at the model's rate (default 120)")
-    v.add_argument("--seed", type=int_at_least(0), default=0, help="random seed of the samples (default 0)")
+    v.add_argument("--num", type=int_between(1, 32), default=3, help="samples per model, 1 to 32 (default 3)")
+    v.add_argument("--frames", type=int_between(2, 100_000), default=120,
+                   help="frames per sample, at the model's rate, 2 to 100000 (default 120)")
+    v.add_argument("--seed", type=seed_type, default=0, help="random seed of the samples, 0 to 2**63 - 1 (default 0)")
     v.add_argument("--hide", choices=PARTS, default=None,
                    help="with one model and motion files: hide this body part in each file's first window, impute "
                         "it with the model and show the reconstruction")
     v.add_argument("--hide-frames", default="first-half", choices=("first-half", "all"),
                    help="with --hide: which frames of the window are hidden (default first-half)")
-    v.add_argument("--max-frames", type=int_at_least(2), default=2000,
+    v.add_argument("--max-frames", type=int_between(2, 100_000), default=2000,
                    help="frames per panel kept for display; longer motion is decimated for display only "
                         "(default 2000)")
     v.add_argument("--title", default=None, help="page title (default: the inputs)")
@@ -119,9 +119,12 @@ def run(args) -> int:
         cmu = any("cmu" in f.lower() or Path(f).suffix.lower() in (".amc", ".asf") for f in [*files, *trained_on])
         write_viewer(panels, out, title=title, max_frames=args.max_frames,
                      acknowledgement=CMU_ACKNOWLEDGEMENT if cmu else None)
-    print(f"wrote {out} ({len(panels)} panel{'s' * (len(panels) != 1)}, {out.stat().st_size / 1e6:.1f} MB)")
+    from .._files import commit_outputs, staged
+
+    print(f"wrote {out} ({len(panels)} panel{'s' * (len(panels) != 1)}, {staged(out).stat().st_size / 1e6:.1f} MB)")
     if args.open:
         import webbrowser
 
+        commit_outputs()
         webbrowser.open(out.resolve().as_uri())
     return 0

@@ -272,11 +272,14 @@ def _worker_init() -> None:
 def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> tuple[str, dict | None, str | None]:
     """One action of :func:`reproduce`: ``(action, results or None, reason it was skipped or None)``.
     Writes the action's figures and animations into ``out``."""
-    if log is None:                               # in a worker process: progress lines to stderr
+    if log == "stderr":                           # in a worker process: progress lines to stderr
         import sys
 
         def log(s):
             print(s, file=sys.stderr, flush=True)
+    elif log is None:
+        def log(s):
+            pass
     table_q = cfg.table_states
     split = SPLITS[a]
     try:
@@ -377,8 +380,9 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
     return a, act, None
 
 def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
-              log: Callable[[str], None] = print) -> dict:
+              log: Callable[[str], None] | None = print) -> dict:
     """Run every experiment on the actions found in ``data_dir`` and write the results to ``out_dir``.
+    ``log`` receives the progress lines (None: silent).
 
     Writes ``results.json`` (every number and the configuration), ``tables.md``, one CSV per table,
     ``fig1_<action>.png`` (reconstruction and log-likelihood versus Q) and, with ``animate``,
@@ -408,7 +412,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
                                  initializer=_worker_init) as pool:
             outcomes = list(pool.map(_run_action, names, [cfg] * len(names), [root] * len(names),
-                                     [out] * len(names), [None] * len(names)))
+                                     [out] * len(names), [None if log is None else "stderr"] * len(names)))
     else:
         outcomes = [_run_action(a, cfg, root, out, log) for a in names]
     for a, act, reason in outcomes:

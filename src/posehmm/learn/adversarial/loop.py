@@ -166,6 +166,9 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     step_cfg = dataclasses.replace(cfg, epochs=1)  # the step does not depend on the epoch count: one compile
     if resume and ckpt.exists():
         state, history, start, gen_start = load_checkpoint(ckpt, template_state(cfg, gen, d, steps), meta)
+        if start > cfg.epochs:
+            raise InvalidValueError(f"{ckpt}: cannot resume: the checkpoint has {start} epochs done, more than the "
+                                    f"{cfg.epochs} asked for (--epochs / epochs); ask for at least {start} epochs")
     algo = trainer(step_cfg, steps_per_epoch=steps, start=gen_start)
     if not (resume and ckpt.exists()):
         state = algo.init(gen, init_discriminator(k_init, gen, x_view, m, cfg, seed=int(seed)))
