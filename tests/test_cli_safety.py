@@ -160,9 +160,9 @@ BAD_FLAGS = [
     (["animate", "x.amc", "--out", "a.gif", "--fps", "0"], "--fps must be > 0"),
     (["sample", "--model", "m.npz", "--out", "d", "--num", "0"], "--num must be >= 1"),
     (["evaluate", "synthesis", "--model", "m.npz", "--frames", "3"], "--frames must be between 7 and 10000, got 3"),
-    (["score", "--model", "m.npz", "demo", "--mc", "-1"], "--mc must be >= 0"),
+    (["score", "--model", "m.npz", "demo", "--mc", "-1"], "--mc must be between 0 and 1000, got -1"),
     (["data", "info", "x.amc", "--fps", "nan"], "--fps/--frame-rate must be > 0"),
-    (["reproduce", "--data-dir", ".", "--out", "r", "--seeds", "-1"], "--seeds must be >= 0"),
+    (["reproduce", "--data-dir", ".", "--out", "r", "--seeds", "-1"], "--seeds must be between 0 and 9223372036854775807 (2**63 - 1), got -1"),
     (["fit", "demo", "--centre", "--scale-floor", "0", "--out", "m.npz"], "--scale-floor must be > 0"),
 ]
 

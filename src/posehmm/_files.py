@@ -135,14 +135,15 @@ def atomic_path(path):
     try:
         os.chmod(tmp, default_file_mode())
         yield Path(tmp)
-        _fsync_file(tmp)
+        fsync_file(tmp)
         _put_in_place(tmp, target, folder=False)
     except BaseException:
         _remove_quietly(tmp)
         raise
 
 
-def _fsync_file(path) -> None:
+def fsync_file(path) -> None:
+    """Flush the data of the file at ``path`` to the disk (``fsync``), before it is renamed into place."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -180,7 +181,7 @@ def _fsync_tree(folder: Path) -> None:
     for root, dirs, files in os.walk(folder):
         for name in files:
             try:
-                _fsync_file(os.path.join(root, name))
+                fsync_file(os.path.join(root, name))
             except OSError:
                 pass
         _fsync_dir(root)

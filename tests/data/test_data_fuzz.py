@@ -3,6 +3,7 @@
 import time
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mocap_samples import TINY_AMC, TINY_ASF, TINY_BVH, TINY_EXPMAP, tiny_mhad
@@ -120,7 +121,7 @@ def test_huge_and_empty_inputs():
                   lambda d: parse_mhad_markers(d, "f.txt")):
         for data in (b"", b"\n\n\n", b"\r\n", b"\x00" * 100):
             only_data_errors(parse, data)
-    # Huge but finite numbers are values; forward kinematics stays finite in sin/cos.
-    m = parse_amc(TINY_AMC.replace("lower 45", "lower 1e300"), SK)
-    assert m.channels[1, -1] == 1e300
+    # Huge but finite numbers are refused, naming the channel and the frame (no capture is that large).
+    with pytest.raises(DataFormatError, match=r"channel lower_rx, frame 2: value 1e\+300 is outside"):
+        parse_amc(TINY_AMC.replace("lower 45", "lower 1e300"), SK)
     only_data_errors(lambda d: parse_bvh(d), TINY_BVH.replace("Frames: 3", "Frames: 99999999999999").encode())

@@ -105,6 +105,28 @@ def init_erd_net(rng: np.random.Generator, emission_dim: int, encoder_sizes, num
     return ERDNet(encoder=tuple(encoder), lstm=tuple(lstm), decoder=tuple(decoder))
 
 
+def erd_net_shapes(emission_dim: int, encoder_sizes, num_hidden: int, num_layers: int, decoder_sizes,
+                   dtype) -> ERDNet:
+    """The :class:`ERDNet` :func:`init_erd_net` builds, as ``jax.ShapeDtypeStruct`` leaves (nothing
+    allocated: a model file's shapes are checked against its config before any array is made)."""
+    def spec(*shape):
+        return jax.ShapeDtypeStruct(tuple(int(v) for v in shape), dtype)
+
+    encoder, n = [], emission_dim
+    for size in encoder_sizes:
+        encoder.append((spec(size, n), spec(size)))
+        n = size
+    lstm = []
+    for _ in range(num_layers):
+        lstm.append((spec(4 * num_hidden, n), spec(4 * num_hidden, num_hidden), spec(4 * num_hidden)))
+        n = num_hidden
+    decoder = []
+    for size in (*decoder_sizes, emission_dim):
+        decoder.append((spec(size, n), spec(size)))
+        n = size
+    return ERDNet(encoder=tuple(encoder), lstm=tuple(lstm), decoder=tuple(decoder))
+
+
 def window_loss(net: ERDNet, inputs: jax.Array, targets: jax.Array) -> jax.Array:
     """Mean squared next-frame error of one window: ``inputs``, ``targets`` ``(L, D)``."""
 
@@ -250,8 +272,7 @@ class ERD(Baseline):
     def _set_state(self, arrays, state) -> None:
         d = int(np.asarray(arrays["frame_mean"]).shape[0])
         dtype = np.asarray(arrays["net_000"]).dtype
-        skeleton = init_erd_net(np.random.default_rng(0), d, self.encoder_sizes, self.num_hidden, self.num_layers,
-                                self.decoder_sizes, dtype)
+        skeleton = erd_net_shapes(d, self.encoder_sizes, self.num_hidden, self.num_layers, self.decoder_sizes, dtype)
         leaves, treedef = jax.tree_util.tree_flatten(skeleton)
         loaded = [np.asarray(arrays[f"net_{i:03d}"]) for i in range(len(leaves))]
         for i, (a, b) in enumerate(zip(leaves, loaded)):

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFormatError
+from .motion import MAX_ABS_VALUE, bound_text
 
 
 def load_text(path) -> tuple[str, str]:
@@ -35,14 +36,21 @@ def split_lines(text: str) -> list[str]:
     return lines
 
 
-def parse_float(token: str, where: str, what: str = "a number", *, allow_inf: bool = False) -> float:
-    """``float(token)``, finite, or :class:`DataFormatError` ``"<where>: expected <what>, got '<token>'"``."""
+def parse_float(token: str, where: str, what: str = "a number", *, allow_inf: bool = False,
+                bounded: bool = False) -> float:
+    """``float(token)``, finite, or :class:`DataFormatError` ``"<where>: expected <what>, got '<token>'"``.
+
+    ``bounded``: also refuse a magnitude above :data:`~posehmm.data.motion.MAX_ABS_VALUE` (lengths,
+    offsets: values that meet the channels in forward kinematics).
+    """
     try:
         value = float(token)
     except ValueError:
         raise DataFormatError(f"{where}: expected {what}, got {_show(token)}") from None
     if math.isnan(value) or (math.isinf(value) and not allow_inf):
         raise DataFormatError(f"{where}: expected {what} (finite), got {_show(token)}")
+    if bounded and abs(value) > MAX_ABS_VALUE:
+        raise DataFormatError(f"{where}: expected {what} within ±{bound_text()}, got {_show(token)}")
     return value
 
 
@@ -65,9 +73,10 @@ def numeric_table(rows, row_lines, source: str) -> np.ndarray:
     return data
 
 
-def parse_floats(tokens, where: str, what: str = "a number", *, allow_inf: bool = False) -> list[float]:
+def parse_floats(tokens, where: str, what: str = "a number", *, allow_inf: bool = False,
+                 bounded: bool = False) -> list[float]:
     """:func:`parse_float` of every token."""
-    return [parse_float(t, where, what, allow_inf=allow_inf) for t in tokens]
+    return [parse_float(t, where, what, allow_inf=allow_inf, bounded=bounded) for t in tokens]
 
 
 def _show(token: str, limit: int = 40) -> str:

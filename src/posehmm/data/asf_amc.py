@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
 from ._text import decode, load_text, parse_float, parse_floats, split_lines
-from .motion import Motion
+from .motion import Motion, check_channel_bound, checked_frame_rate
 from .skeleton import AsfBone, AsfSkeleton
 
 __all__ = ["read_asf", "parse_asf", "read_amc", "parse_amc", "CMU_FRAME_RATE"]
@@ -117,7 +117,7 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
             elif head in ("position", "orientation"):
                 if len(toks) != 4:
                     raise DataFormatError(f"{where}: expected 3 numbers after {head}, got {len(toks) - 1}")
-                root[head] = tuple(parse_floats(toks[1:], where))
+                root[head] = tuple(parse_floats(toks[1:], where, bounded=True))
             else:
                 raise DataFormatError(f"{where}: expected order/axis/position/orientation in :root, got {toks[0]!r}")
         elif section == ":bonedata":
@@ -155,7 +155,7 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
             elif head == "length":
                 if len(toks) != 2:
                     raise DataFormatError(f"{where}: expected 'length L'")
-                bone["length"] = parse_float(toks[1], where, "a bone length")
+                bone["length"] = parse_float(toks[1], where, "a bone length", bounded=True)
             elif head == "axis":
                 if len(toks) != 5:
                     raise DataFormatError(f"{where}: expected 'axis ax ay az ORDER', got {line[:40]!r}")
@@ -242,8 +242,9 @@ def read_amc(path, asf, *, frame_rate: float = CMU_FRAME_RATE) -> Motion:
 
     Raises:
         DataFormatError: ``"<path>:<line>: ..."`` for an unknown bone, a wrong value count, a
-            non-numeric value, a missing or repeated bone line, a bad frame number, a truncated
-            last frame or no frames at all.
+            non-numeric value, a value beyond ``MAX_ABS_VALUE`` (:mod:`posehmm.data.motion`; the
+            message names the channel and frame), a missing or repeated bone line, a bad frame
+            number, a truncated last frame or no frames at all.
     """
     skeleton, asf_source = _skeleton(asf)
     text, source = load_text(path)
@@ -263,9 +264,7 @@ def parse_amc(text: str | bytes, skeleton: AsfSkeleton, source: str = "<amc>", *
     """Parse AMC text with a given skeleton (see :func:`read_amc`)."""
     if not isinstance(skeleton, AsfSkeleton):
         raise InvalidValueError(f"skeleton must be an AsfSkeleton, got {type(skeleton).__name__}")
-    frame_rate = float(frame_rate)
-    if not (frame_rate > 0 and np.isfinite(frame_rate)):
-        raise InvalidValueError(f"frame_rate must be a positive number, got {frame_rate}")
+    frame_rate = checked_frame_rate(frame_rate)
     layout = skeleton.dof_layout()  # {segment: dofs}
     text = decode(text)
     header: list[str] = []
@@ -300,12 +299,37 @@ def parse_amc(text: str | bytes, skeleton: AsfSkeleton, source: str = "<amc>", *
     else:
         lines = split_lines(text)
         channel_names, data = _parse_body(lines, lineno, layout, skeleton, source)
+    check_channel_bound(data, channel_names, source, _amc_locator(text, lineno, meta["first_frame"], channel_names))
     return Motion(channels=data, channel_names=channel_names, frame_rate=frame_rate, skeleton=skeleton,
                   source=source if not source.startswith("<") else None, meta=meta)
 
 
 # Numbers-only tokens: stricter than the line parser, so any other file takes the slow path.
 _TOKEN_RUN = r"((?:[ \t]++[-+0-9.eE]++){%d})[ \t]*+\r?\n"
+
+
+def _amc_locator(text: str, first_index: int, first_frame: int, channel_names):
+    """``locate(row, column)`` for :func:`~posehmm.data.motion.check_channel_bound`: the frame number
+    written in the file and the line of the bone that holds the channel (found when asked: errors only)."""
+
+    def locate(t: int, c: int) -> tuple[str, int | None]:
+        frame = first_frame + t
+        bone = channel_names[c].rsplit("_", 1)[0]
+        lines = split_lines(text)
+        in_frame = False
+        for idx in range(first_index, len(lines)):
+            parts = lines[idx].split()
+            if not parts:
+                continue
+            if parts[0].isascii() and parts[0].isdigit():
+                if in_frame:
+                    break
+                in_frame = int(parts[0]) == frame
+            elif in_frame and parts[0] == bone:
+                return f"frame {frame}", idx + 1
+        return f"frame {frame}", None
+
+    return locate
 
 
 def _parse_body_fast(text: str, start: int, layout: dict) -> tuple[tuple[str, ...], np.ndarray] | None:

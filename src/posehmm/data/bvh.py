@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
 from ._text import decode, load_text, parse_float, split_lines
-from .motion import Motion
+from .motion import FRAME_RATE_RANGE, Motion, check_channel_bound, checked_frame_rate, frame_rate_in_range
 from .skeleton import BVH_CHANNEL_TO_DOF, BvhJoint, BvhSkeleton
 
 __all__ = ["read_bvh", "parse_bvh"]
@@ -36,7 +36,9 @@ def read_bvh(path, *, frame_rate: float | None = None) -> Motion:
     Raises:
         DataFormatError: ``"<path>:<line>: expected ..."`` for a missing ``HIERARCHY``/``MOTION``
             header, unbalanced braces, a bad ``OFFSET``/``CHANNELS`` line, a wrong number of values
-            in a frame, a non-numeric value, or fewer/more frames than ``Frames:`` says.
+            in a frame, a non-numeric value, a value or OFFSET beyond ``MAX_ABS_VALUE``, a frame
+            rate outside ``FRAME_RATE_RANGE`` (both :mod:`posehmm.data.motion`), or fewer/more
+            frames than ``Frames:`` says.
     """
     text, source = load_text(path)
     return parse_bvh(text, source, frame_rate=frame_rate)
@@ -93,12 +95,11 @@ def parse_bvh(text: str | bytes, source: str = "<bvh>", *, frame_rate: float | N
         raise DataFormatError(f"{source}:{time_line}: expected a positive frame time, got {frame_time}")
     if frame_rate is None:
         frame_rate = 1.0 / frame_time
-        if not np.isfinite(frame_rate):
-            raise DataFormatError(f"{source}:{time_line}: frame time {frame_time} is too small")
+        if not frame_rate_in_range(frame_rate):
+            raise DataFormatError(f"{source}:{time_line}: frame time {frame_time:.6g} s is {frame_rate:.6g} fps; "
+                                  f"expected {FRAME_RATE_RANGE[0]:g} to {FRAME_RATE_RANGE[1]:g} fps")
     else:
-        frame_rate = float(frame_rate)
-        if not (frame_rate > 0 and np.isfinite(frame_rate)):
-            raise InvalidValueError(f"frame_rate must be a positive number, got {frame_rate}")
+        frame_rate = checked_frame_rate(frame_rate)
 
     rows: list[str] = []
     row_lines: list[int] = []
@@ -128,6 +129,7 @@ def parse_bvh(text: str | bytes, source: str = "<bvh>", *, frame_rate: float | N
                 parse_float(tok, f"{source}:{lineno}", f"a number for channel {skeleton.channel_names[k]}")
         raise DataFormatError(f"{source}: could not read the channel values")  # pragma: no cover
     data = data.reshape(num_frames, num_channels)
+    check_channel_bound(data, skeleton.channel_names, source, lambda t, c: (f"frame {t + 1}", row_lines[t]))
     meta = {"format": "bvh", "angle_unit": "deg", "frame_time": frame_time}
     return Motion(channels=data, channel_names=skeleton.channel_names, frame_rate=float(frame_rate),
                   skeleton=skeleton, source=source if not source.startswith("<") else None, meta=meta)
@@ -208,7 +210,8 @@ def _parse_hierarchy(tokens: list[tuple[str, int]], source: str) -> list[BvhJoin
             vals = line_rest(line)
             if len(vals) != 3:
                 raise DataFormatError(f"{source}:{line}: expected 3 numbers after OFFSET, got {len(vals)}")
-            block["offset"] = tuple(parse_float(v, f"{source}:{line}", "an OFFSET number") for v in vals)
+            block["offset"] = tuple(parse_float(v, f"{source}:{line}", "an OFFSET number", bounded=True)
+                                    for v in vals)
         elif key == "CHANNELS":
             if block["end"]:
                 raise DataFormatError(f"{source}:{line}: an End Site cannot have CHANNELS")

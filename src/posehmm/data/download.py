@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Iterable
 
 
+from .._files import fsync_file
 from .._progress import progress_bar
 from ..errors import InvalidValueError, PosehmmError
 from .cmu import CMU_ACTIONS
@@ -109,6 +110,7 @@ def download_file(url: str, dest, *, progress: bool = True, timeout: float = 60.
         if exc.code == 416 and have:
             _, total = _total_from_content_range(exc.headers.get("Content-Range"))
             if total == have:  # the partial file is already complete
+                fsync_file(part)
                 os.replace(part, dest)
                 return dest
             part.unlink(missing_ok=True)
@@ -151,6 +153,8 @@ def download_file(url: str, dest, *, progress: bool = True, timeout: float = 60.
                         raise DownloadError(f"{url}: connection lost after {got} of {total} bytes ({exc}); "
                                             f"rerun to resume from {part}") from None
                     if not chunk:
+                        f.flush()
+                        os.fsync(f.fileno())         # on the disk before it is renamed into place
                         break
                     got += len(chunk)
                     if got > total:

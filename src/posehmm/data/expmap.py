@@ -12,11 +12,9 @@ files, so the motion has no skeleton.
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..errors import DataFormatError, InvalidValueError
 from ._text import decode, load_text, numeric_table, split_lines
-from .motion import Motion
+from .motion import Motion, check_channel_bound, checked_frame_rate
 
 __all__ = ["read_expmap", "parse_expmap", "expmap_channel_names", "EXPMAP_COLUMNS", "EXPMAP_FRAME_RATE"]
 
@@ -50,7 +48,8 @@ def read_expmap(path, *, frame_rate: float = EXPMAP_FRAME_RATE, drop_first: bool
 
     Raises:
         DataFormatError: ``"<path>:<line>: ..."`` for an empty file, a wrong column count, a
-            non-numeric or non-finite value, or no frames after the T-pose row.
+            non-numeric or non-finite value, a value beyond ``MAX_ABS_VALUE``
+            (:mod:`posehmm.data.motion`), or no frames after the T-pose row.
     """
     text, source = load_text(path)
     return parse_expmap(text, source, frame_rate=frame_rate, drop_first=drop_first, num_columns=num_columns)
@@ -59,9 +58,7 @@ def read_expmap(path, *, frame_rate: float = EXPMAP_FRAME_RATE, drop_first: bool
 def parse_expmap(text: str | bytes, source: str = "<expmap>", *, frame_rate: float = EXPMAP_FRAME_RATE,
                  drop_first: bool = True, num_columns: int | None = EXPMAP_COLUMNS) -> Motion:
     """Parse exp-map text (see :func:`read_expmap`)."""
-    frame_rate = float(frame_rate)
-    if not (frame_rate > 0 and np.isfinite(frame_rate)):
-        raise InvalidValueError(f"frame_rate must be a positive number, got {frame_rate}")
+    frame_rate = checked_frame_rate(frame_rate)
     lines = split_lines(decode(text))
     rows: list[list[str]] = []
     row_lines: list[int] = []
@@ -83,6 +80,13 @@ def parse_expmap(text: str | bytes, source: str = "<expmap>", *, frame_rate: flo
         raise DataFormatError(f"{source}:1: expected rows of {num_columns or '3 + 3k'} comma-separated numbers, "
                               f"the file is empty")
     data = numeric_table(rows, row_lines, source)
+
+    def locate(t: int, c: int) -> tuple[str, int]:
+        if drop_first:
+            return ("row 1 (the T-pose)" if t == 0 else f"frame {t}"), row_lines[t]
+        return f"frame {t + 1}", row_lines[t]
+
+    check_channel_bound(data, expmap_channel_names(width), source, locate)
     t_pose = None
     if drop_first:
         if len(rows) < 2:

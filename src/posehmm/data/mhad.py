@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DataFormatError, InvalidValueError
+from ..errors import DataFormatError
 from ._text import decode, load_text, numeric_table, split_lines
 from .bvh import read_bvh
-from .motion import Motion
+from .motion import FRAME_RATE_RANGE, Motion, check_channel_bound, checked_frame_rate, frame_rate_in_range
 
 __all__ = ["read_mhad_markers", "parse_mhad_markers", "read_mhad_skeleton", "MHAD_MARKERS", "MHAD_FRAME_RATE"]
 
@@ -40,7 +40,8 @@ def read_mhad_markers(path, *, frame_rate: float | None = None, num_markers: int
 
     Raises:
         DataFormatError: ``"<path>:<line>: ..."`` for an empty file, a wrong column count, a
-            non-numeric value, a non-integer frame index or timestamps that do not increase.
+            non-numeric value, a marker coordinate beyond ``MAX_ABS_VALUE``, a non-integer frame
+            index, timestamps that do not increase or that give a rate outside ``FRAME_RATE_RANGE``.
     """
     text, source = load_text(path)
     return parse_mhad_markers(text, source, frame_rate=frame_rate, num_markers=num_markers)
@@ -50,9 +51,7 @@ def parse_mhad_markers(text: str | bytes, source: str = "<mhad>", *, frame_rate:
                        num_markers: int = MHAD_MARKERS) -> Motion:
     """Parse MHAD marker text (see :func:`read_mhad_markers`)."""
     if frame_rate is not None:
-        frame_rate = float(frame_rate)
-        if not (frame_rate > 0 and np.isfinite(frame_rate)):
-            raise InvalidValueError(f"frame_rate must be a positive number, got {frame_rate}")
+        frame_rate = checked_frame_rate(frame_rate)
     width = 3 * num_markers + 2
     lines = split_lines(decode(text))
     rows: list[list[str]] = []
@@ -69,6 +68,8 @@ def parse_mhad_markers(text: str | bytes, source: str = "<mhad>", *, frame_rate:
     if not rows:
         raise DataFormatError(f"{source}:1: expected rows of {width} whitespace-separated numbers, the file is empty")
     data = numeric_table(rows, row_lines, source)
+    check_channel_bound(data[:, :-2], marker_channel_names(num_markers), source,
+                        lambda t, c: (f"frame {t + 1}", row_lines[t]))
     index, stamps = data[:, -2], data[:, -1]
     bad = np.flatnonzero((index != np.round(index)) | (np.abs(index) > 2**53))
     if bad.size:
@@ -82,8 +83,10 @@ def parse_mhad_markers(text: str | bytes, source: str = "<mhad>", *, frame_rate:
     if frame_rate is None:
         span = float(stamps[-1] - stamps[0])
         frame_rate = (len(rows) - 1) / span if len(rows) > 1 else MHAD_FRAME_RATE
-        if not (np.isfinite(frame_rate) and frame_rate > 0):
-            raise DataFormatError(f"{source}: cannot estimate a frame rate from timestamps spanning {span} s")
+        if not frame_rate_in_range(frame_rate):
+            raise DataFormatError(f"{source}:{row_lines[-1]}: the timestamps (lines {row_lines[0]} to {row_lines[-1]}) "
+                                  f"span {span:.6g} s for {len(rows)} frames, {frame_rate:.6g} fps; expected "
+                                  f"{FRAME_RATE_RANGE[0]:g} to {FRAME_RATE_RANGE[1]:g} fps")
     markers = data[:, :-2].reshape(len(rows), num_markers, 3)
     # MHAD writes an occluded marker as (0, 0, 0).
     meta = {"format": "mhad", "units": "mm", "frame_index": index.astype(np.int64), "timestamps": stamps.copy(),

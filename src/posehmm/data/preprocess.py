@@ -42,8 +42,8 @@ from ..errors import InvalidValueError, ModelFileError, ShapeError
 from .body_parts import BODY_PARTS, channel_body_parts
 from .heading import euler_asf_to_matrix, has_asf_root, matrix_to_euler_asf, remove_heading, restore_heading
 from .motion import Motion
-from .stages import (centre_and_downsample, circular_centre, downsample_factor, euler_mask, is_euler_channel,
-                     is_rotation_channel, prepare_frames, resample)
+from .stages import (FRAME_RATE_RTOL, centre_and_downsample, circular_centre, downsample_factor, euler_mask,
+                     format_rates, is_euler_channel, is_rotation_channel, prepare_frames, resample, same_frame_rate)
 
 __all__ = [
     "PreprocessConfig",
@@ -161,7 +161,9 @@ class Pipeline:
         """Fit the pipeline's statistics on training motions.
 
         Args:
-            motions: one or more :class:`Motion` with the same channel names (any order) and frame rate.
+            motions: one or more :class:`Motion` with the same channel names (any order) and frame rate
+                (rates within a relative :data:`~posehmm.data.stages.FRAME_RATE_RTOL` = 1e-4 count as
+                the same; the first motion's rate is used for all, without resampling).
             config: a :class:`PreprocessConfig`; keyword ``overrides`` replace its fields.
 
         Raises:
@@ -179,12 +181,16 @@ class Pipeline:
         names = tuple(motions[0].channel_names)
         fps = float(motions[0].frame_rate)
         for m in motions:
-            if abs(float(m.frame_rate) - fps) > 1e-9 * fps:
-                raise InvalidValueError(f"Pipeline.fit: motions have different frame rates ({fps:g} fps in "
-                                        f"{motions[0].source}, {m.frame_rate:g} fps in {m.source})")
+            if not same_frame_rate(m.frame_rate, fps):
+                first, other = format_rates(fps, m.frame_rate)
+                raise InvalidValueError(f"the training motions have different frame rates: {first} fps in "
+                                        f"{motions[0].source or 'motion 1'}, {other} fps in {m.source or 'another'} "
+                                        f"(rates within a relative {FRAME_RATE_RTOL:g} count as one)")
         units = {m.meta.get("angle_unit", "deg") for m in motions}
         if len(units) > 1:
-            raise InvalidValueError(f"Pipeline.fit: motions mix angle units {sorted(units)}")
+            by_unit = {m.meta.get("angle_unit", "deg"): m.source for m in motions}
+            raise InvalidValueError("the training motions mix angle units: "
+                                    + ", ".join(f"{u} in {by_unit[u] or 'a motion'}" for u in sorted(units)))
         heading = bool(has_asf_root(names) if cfg.heading == "auto" else cfg.heading)
         k = downsample_factor(fps, cfg.target_fps, motions[0].source)
         # Pass 1: heading + unwrap, to find the circular centre of each Euler channel.
@@ -204,8 +210,9 @@ class Pipeline:
                 dropped[i] = True
         kept = np.flatnonzero(~dropped)
         if kept.size == 0:
-            raise InvalidValueError(f"Pipeline.fit: every channel was dropped (all training stds <= drop_std="
-                                    f"{cfg.drop_std} or named in drop={list(cfg.drop)})")
+            excluded = f" (channels matching {', '.join(cfg.drop)} excluded)" if cfg.drop else ""
+            raise InvalidValueError(f"every channel was dropped: none varies by more than a std of {cfg.drop_std:g} "
+                                    f"over the training motions{excluded}")
         return cls(config=cfg, channel_names=names, source_fps=fps, frame_rate=fps / k, heading=heading, kept=kept,
                    mean=fill[kept], scale=np.maximum(std[kept], cfg.std_floor * unit[kept]), fill=fill, std=std,
                    angle_center=angle_center, num_training_frames=int(pooled.shape[0]))

@@ -7,16 +7,46 @@ NumPy only.
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
 from .heading import remove_heading
-from .motion import Motion
+from .motion import Motion, describe_out_of_bound, first_out_of_bound
 
 __all__ = ["is_euler_channel", "is_rotation_channel", "euler_mask", "align_channels", "prepare_frames",
-           "circular_centre", "centre_and_downsample", "downsample_factor", "resample"]
+           "circular_centre", "centre_and_downsample", "downsample_factor", "resample", "FRAME_RATE_RTOL",
+           "same_frame_rate", "format_rates"]
+
+FRAME_RATE_RTOL = 1e-4
+"""Relative tolerance under which two frame rates are the same rate.
+
+Files store rates with few digits: a BVH ``Frame Time: 0.00833333`` is 120.000048 fps, an AMC
+(no rate in the file) 120 fps. Rates within a relative 1e-4 (0.012 fps at 120 fps: 1.2 frames
+of drift in 10,000 frames, about 83 s) are treated as equal, and the first motion's rate is used
+for all: frames are taken as they are, without resampling. The same tolerance decides whether a
+downsampling ratio is a whole number.
+"""
+
+
+def same_frame_rate(a: float, b: float) -> bool:
+    """Whether frame rates ``a`` and ``b`` agree within :data:`FRAME_RATE_RTOL` (relative)."""
+    a, b = float(a), float(b)
+    return abs(a - b) <= FRAME_RATE_RTOL * max(abs(a), abs(b))
+
+
+def format_rates(*rates: float) -> list[str]:
+    """``rates`` as text with the fewest significant digits (at least 6) that tell unequal ones apart
+    (``120`` and ``120.000048``, where ``{:g}`` would print 120 twice)."""
+    values = [float(r) for r in rates]
+    for digits in range(6, 18):
+        texts = [f"{v:.{digits}g}" for v in values]
+        if all((texts[i] == texts[j]) == (values[i] == values[j])
+               for i in range(len(values)) for j in range(i + 1, len(values))):
+            return texts
+    return [repr(v) for v in values]
 
 
 def is_euler_channel(name: str) -> bool:
@@ -40,7 +70,8 @@ def align_channels(motion: Motion, channel_names: Sequence[str], source_fps: flo
 
     Raises:
         ShapeError: a channel of ``channel_names`` is missing from the motion.
-        InvalidValueError: another frame rate than ``source_fps``, no frames, or a non-finite value.
+        InvalidValueError: another frame rate than ``source_fps`` (beyond :data:`FRAME_RATE_RTOL`), no
+            frames, a non-finite value, or a magnitude above :data:`~posehmm.data.motion.MAX_ABS_VALUE`.
     """
     names = tuple(motion.channel_names)
     channel_names = tuple(channel_names)
@@ -48,19 +79,24 @@ def align_channels(motion: Motion, channel_names: Sequence[str], source_fps: flo
     if names != channel_names:
         missing = [n for n in channel_names if n not in names]
         if missing:
-            raise ShapeError(f"{motion.source or 'motion'}: channels {missing[:8]}"
-                             f"{' ...' if len(missing) > 8 else ''} of the pipeline are missing "
-                             f"({len(missing)} of {len(channel_names)})")
+            raise ShapeError(f"{motion.source or 'motion'}: channels the preprocessing expects are missing: "
+                             f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''} ({len(missing)} of "
+                             f"{len(channel_names)})")
         x = x[:, [names.index(n) for n in channel_names]]
-    if abs(float(motion.frame_rate) - source_fps) > 1e-9 * source_fps:
-        raise InvalidValueError(f"{motion.source or 'motion'}: frame rate {motion.frame_rate:g} fps, the "
-                                f"pipeline was fitted at {source_fps:g} fps")
+    if not same_frame_rate(motion.frame_rate, source_fps):
+        have, fitted = format_rates(motion.frame_rate, source_fps)
+        raise InvalidValueError(f"{motion.source or 'motion'}: frame rate {have} fps, but the preprocessing was "
+                                f"fitted at {fitted} fps")
     if x.shape[0] == 0:
         raise InvalidValueError(f"{motion.source or 'motion'}: motion has no frames")
     if not np.all(np.isfinite(x)):
         bad = np.argwhere(~np.isfinite(x))[0]
-        raise InvalidValueError(f"{motion.source or 'motion'}: non-finite value at frame {bad[0]}, channel "
-                                f"{channel_names[bad[1]]!r}")
+        raise InvalidValueError(f"{motion.source or 'motion'}: non-finite value at frame {bad[0] + 1}, channel "
+                                f"{channel_names[bad[1]]}")
+    bad = first_out_of_bound(x)
+    if bad is not None:
+        raise InvalidValueError(f"{motion.source or 'motion'}: "
+                                f"{describe_out_of_bound(channel_names[bad[1]], f'frame {bad[0] + 1}', x[bad])}")
     return np.array(x, dtype=np.float64)
 
 
@@ -104,13 +140,16 @@ def downsample_factor(fps: float, target: float | None, source: str | None) -> i
     Raises:
         InvalidValueError: the ratio is not an integer (``source`` names the motion in the message).
     """
-    if target is None or fps <= target * (1 + 1e-9):
+    if target is None or fps <= target * (1 + FRAME_RATE_RTOL):
         return 1
     ratio = fps / target
     k = int(round(ratio))
-    if abs(ratio - k) > 1e-6 * ratio:
-        raise InvalidValueError(f"{source or 'motion'}: cannot downsample {fps:g} fps to {target:g} fps by an "
-                                f"integer factor (ratio {ratio:.4g}); choose target_fps = {fps:g}/k")
+    if abs(ratio - k) > FRAME_RATE_RTOL * ratio:
+        low, high = max(1, math.floor(ratio)), math.ceil(ratio)
+        fps_text, target_text = format_rates(fps, target)
+        raise InvalidValueError(f"{source or 'motion'}: cannot downsample {fps_text} fps to {target_text} fps by "
+                                f"an integer factor (ratio {ratio:.4g}); choose a target rate of {fps_text}/k fps "
+                                f"(posehmm fit --fps), e.g. {fps / high:.6g} or {fps / low:.6g}")
     return k
 
 

@@ -15,8 +15,10 @@ rounded to 0.1 mm-scale precision (4 significant decimals of the data's units).
 
 from __future__ import annotations
 
+import html
 import json
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -167,8 +169,23 @@ def viewer_html(panels: Sequence[Panel], *, title: str = "posehmm viewer", max_f
     text = json.dumps(payload, separators=(",", ":"), allow_nan=False)
     text = text.replace("<", "\\u003c")            # nothing in the data can open or close a script element
     template = resources.files("posehmm.viz").joinpath(TEMPLATE).read_text(encoding="utf-8")
-    safe_title = title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return template.replace("__POSEHMM_TITLE__", safe_title).replace("__POSEHMM_DATA__", text)
+    return _fill_template(template, {"TITLE": html.escape(title, quote=True), "DATA": text})
+
+
+_MARKER = re.compile(r"__POSEHMM_([A-Z]+)__")
+
+
+def _fill_template(template: str, values: dict[str, str]) -> str:
+    """``template`` with each ``__POSEHMM_<KEY>__`` marker replaced by ``values[KEY]``, in one pass.
+
+    The replacement text is never scanned again, so a value (a user's title, the JSON payload)
+    that contains a marker cannot pull another value into the page; every marker of the
+    template must have a value and every value must have exactly one marker.
+    """
+    found = [m.group(1) for m in _MARKER.finditer(template)]
+    if sorted(found) != sorted(values):
+        raise RuntimeError(f"viewer template markers {found} do not match the values {sorted(values)}")
+    return _MARKER.sub(lambda m: values[m.group(1)], template)
 
 
 def write_viewer(panels: Sequence[Panel], out, **kwargs) -> Path:
