@@ -48,6 +48,7 @@ __all__ = [
     "sample_paths",
     "sample_theta",
     "SAMPLE_BUCKETS",
+    "sample_chunks",
     "log_prior",
     "prior_score",
     "sequence_hmm",
@@ -188,17 +189,19 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
     n, t = num_sequences, num_timesteps
     q, d = gen.prior_means.shape
     # One uniform draw for everything (each separate RNG call costs compile time), split into
-    # normals (by the inverse normal CDF) and uniforms.
+    # normals (by the inverse normal CDF) and uniforms. The inverse CDF is taken of each slice, not
+    # of one array of every normal: the same values, and XLA then keeps no (N, T, D) array of
+    # normals beside the frames (temporaries for N = 16, T = 1e5, D = 48: 0.95 GB, not 3.7 GB).
     k = _GAMMA_PROPOSALS * n * q * q
     sizes = {"gamma_z": k, "mean_eps": n * q * d, "noise": n * t * d,
              "gamma_u": k, "boost_u": n * q * q, "state_u": t * n}
     u = jax.random.uniform(key, (sum(sizes.values()),), dtype, minval=jnp.finfo(dtype).tiny)
     num_normal = sizes["gamma_z"] + sizes["mean_eps"] + sizes["noise"]
-    normals = ndtri(u[:num_normal])
     offs = {}
     pos = 0
     for name, size in sizes.items():  # disjoint slices of the one draw
-        offs[name] = (normals if pos < num_normal else u)[pos:pos + size]
+        piece = u[pos:pos + size]
+        offs[name] = ndtri(piece) if pos < num_normal else piece
         pos += size
     # Dirichlet rows as normalised Gamma variates, in log space.
     log_g = _log_gamma_from_noise(jnp.broadcast_to(jnp.exp(gen.log_concentration), (n, q, q)),
@@ -239,16 +242,53 @@ def _chunks(n: int):
         yield start, stop, next(b for b in SAMPLE_BUCKETS if b >= stop - start)
 
 
+def sample_chunks(num_sequences: int) -> list[tuple[int, int]]:
+    """``(start, stop)`` of the chunks :func:`sample_hhmm` and :func:`sample_paths` draw ``num_sequences``
+    sequences in (each drawn by one call, keyed by its own ``fold_in(key, c)``): asking for the
+    ``sequences=slice(start, stop)`` of one of them costs that chunk alone, so a caller that writes
+    sequences as they come (``posehmm sample``) can go chunk by chunk and get the one-call draws."""
+    return [(start, stop) for start, stop, _ in _chunks(int(num_sequences))]
+
+
+def _selection(n: int, sequences, who: str) -> tuple[int, int]:
+    """``(start, stop)`` of ``sequences`` (None: all ``n``), a non-empty slice with step 1."""
+    from ..errors import InvalidValueError
+
+    if sequences is None:
+        return 0, n
+    if not isinstance(sequences, slice):
+        raise InvalidValueError(f"{who}: sequences must be a slice, got {type(sequences).__name__}")
+    start, stop, step = sequences.indices(n)
+    if step != 1 or start >= stop:
+        raise InvalidValueError(f"{who}: sequences must be a non-empty slice with step 1 of the {n} sequences, "
+                                f"got {sequences}")
+    return start, stop
+
+
+def _overlapping(n: int, start: int, stop: int):
+    """``(c, first, last, size, lo, hi)`` per chunk ``c`` of :func:`_chunks` that overlaps
+    ``[start, stop)``: its sequences ``[first, last)``, the bucket ``size`` it is drawn in and the
+    rows ``[lo, hi)`` of its draw that fall inside."""
+    for c, (first, last, size) in enumerate(_chunks(n)):
+        if last > start and first < stop:
+            yield c, first, last, size, max(first, start) - first, min(last, stop) - first
+
+
 def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int, num_timesteps: int, *,
-                tied_means=None) -> tuple[SequenceParams, jax.Array, jax.Array]:
+                tied_means=None, sequences: slice | None = None) -> tuple[SequenceParams, jax.Array, jax.Array]:
     """Synthesis from an HHMM (method.md §1.3), the one implementation of its generative process: a
     fresh :math:`\\theta_n \\sim P(\\theta \\mid \\hat\\alpha)` per sequence (``tied_means`` ``(Q, D)``
     replaces the draw of the means), then states, then frames (:func:`sample_batch`, in chunks of
     :data:`SAMPLE_BUCKETS`; chunk ``c`` is keyed by ``fold_in(key, c)``).
 
+    ``sequences`` (a ``slice`` of ``range(num_sequences)``, step 1) returns only those sequences of
+    the ``num_sequences`` drawn, the same values as the matching rows of the whole call, and draws
+    only the chunks (:func:`sample_chunks`) they fall in.
+
     Returns:
         ``(theta, states, x)``: :class:`~posehmm.params.SequenceParams` with leading axis
-        ``N``, ``(N, T)`` int32 states and ``(N, T, D)`` frames, as NumPy arrays.
+        ``N`` (the selected count with ``sequences``), ``(N, T)`` int32 states and ``(N, T, D)``
+        frames, as NumPy arrays.
     """
     from ..errors import InvalidValueError
 
@@ -256,15 +296,16 @@ def sample_hhmm(key: jax.Array, hyper: HHMMHyper, num_sequences: int, num_timest
     if n < 1 or t < 1:
         raise InvalidValueError(f"sample_hhmm needs num_sequences >= 1 and num_timesteps >= 1, "
                                 f"got {num_sequences} and {num_timesteps}")
+    start, stop = _selection(n, sequences, "sample_hhmm")
     gen = to_unconstrained(hyper)
     if tied_means is not None:
         gen = gen._replace(prior_means=jnp.asarray(tied_means, gen.prior_means.dtype),
                            prior_log_scale=jnp.full_like(gen.prior_log_scale, -jnp.inf))
     parts = []
-    for c, (start, stop, size) in enumerate(_chunks(n)):
+    for c, _, _, size, lo, hi in _overlapping(n, start, stop):
         out = sample_batch(jax.random.fold_in(key, c), gen, size, t)
-        parts.append(jax.tree_util.tree_map(lambda a, k=stop - start: np.asarray(a)[:k], out))
-    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+        parts.append(jax.tree_util.tree_map(lambda a, lo=lo, hi=hi: np.asarray(a)[lo:hi], out))
+    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)   # writable copies, as always
     return SequenceParams(np.exp(out.log_transition), out.means), out.states, out.x
 
 
@@ -286,26 +327,32 @@ def _sample_paths(key, initial_probs, log_transition, means, log_sigma, *, num_t
 
 
 def sample_paths(key: jax.Array, initial_probs, log_sigma, theta: SequenceParams,
-                 num_timesteps: int) -> tuple[np.ndarray, np.ndarray]:
+                 num_timesteps: int, *, sequences: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
     """States and frames of one sequence per given :math:`\\theta_n` (``(N, Q, Q)``, ``(N, Q, D)``):
     the second half of the generative process of :func:`sample_hhmm`, for a model whose
     :math:`\\theta` is fixed (the plain HMM). Drawn in chunks of :data:`SAMPLE_BUCKETS`.
 
-    Returns ``(states (N, T) int32, x (N, T, D))`` as NumPy arrays.
+    ``sequences`` (a ``slice`` of ``range(N)``, step 1) returns only those sequences, the same
+    values as the matching rows of the whole call, drawing only the chunks they fall in (``theta``
+    still has all ``N`` rows; a read-only ``np.broadcast_to`` view costs nothing).
+
+    Returns ``(states (N, T) int32, x (N, T, D))`` as NumPy arrays (the selected rows with ``sequences``).
     """
     dtype = jnp.result_type(log_sigma)
     a = np.asarray(theta.transition_matrix)
     mu = np.asarray(theta.means)
-    with np.errstate(divide="ignore"):
-        log_a = np.log(a)
+    n = a.shape[0]
+    start, stop = _selection(n, sequences, "sample_paths")
     states, xs = [], []
-    for c, (start, stop, size) in enumerate(_chunks(a.shape[0])):
-        idx = np.concatenate([np.arange(start, stop), np.full(size - (stop - start), start)])
+    for c, first, last, size, lo, hi in _overlapping(n, start, stop):
+        idx = np.concatenate([np.arange(first, last), np.full(size - (last - first), first)])
+        with np.errstate(divide="ignore"):
+            log_a = np.log(a[idx])                     # elementwise: the rows of log(a) the chunk uses
         z, x = _sample_paths(jax.random.fold_in(key, c), jnp.asarray(initial_probs, dtype),
-                             jnp.asarray(log_a[idx], dtype), jnp.asarray(mu[idx], dtype), log_sigma,
+                             jnp.asarray(log_a, dtype), jnp.asarray(mu[idx], dtype), log_sigma,
                              num_timesteps=int(num_timesteps))
-        states.append(np.asarray(z)[: stop - start])
-        xs.append(np.asarray(x)[: stop - start])
+        states.append(np.asarray(z)[lo:hi])
+        xs.append(np.asarray(x)[lo:hi])
     return np.concatenate(states), np.concatenate(xs)
 
 

@@ -156,13 +156,26 @@ class GaussianHMM(MotionModel):
         ll = batch_log_likelihood(self.params, b.x, b.mask, b.observed)
         return make_score(np.asarray(ll) - self.transform.log_jacobian(b.offsets, b.lengths), b.lengths)
 
-    def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
-        """``num_sequences`` independent sequences of ``num_timesteps`` frames (NumPy arrays)."""
+    def sample(self, key, num_sequences: int, num_timesteps: int, *, sequences: slice | None = None) -> Samples:
+        """``num_sequences`` independent sequences of ``num_timesteps`` frames (NumPy arrays).
+
+        ``sequences`` (a ``slice`` of ``range(num_sequences)``, step 1) returns only those sequences,
+        equal to the matching rows of the whole call and drawn at the cost of the chunks
+        (:func:`~posehmm.learn.generator.sample_chunks`) they fall in.
+        """
         self._require_fitted()
         n, t = check_sample_args(num_sequences, num_timesteps)
-        theta = self._theta_batch(n)
-        states, x = sample_paths(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
-        return Samples(x, states, SequenceParams(np.asarray(theta.transition_matrix), np.asarray(theta.means)))
+        if sequences is None:
+            theta = self._theta_batch(n)
+            states, x = sample_paths(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
+            return Samples(x, states, SequenceParams(np.asarray(theta.transition_matrix), np.asarray(theta.means)))
+        a, mu = np.asarray(self.params.transition_matrix), np.asarray(self.params.means)
+        views = SequenceParams(np.broadcast_to(a, (n,) + a.shape), np.broadcast_to(mu, (n,) + mu.shape))  # no copies
+        states, x = sample_paths(as_key(key), self.params.initial_probs, self.params.log_sigma, views, t,
+                                 sequences=sequences)
+        k = states.shape[0]
+        return Samples(x, states, SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(),
+                                                 np.broadcast_to(mu, (k,) + mu.shape).copy()))
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
         """Posterior-mean imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy."""

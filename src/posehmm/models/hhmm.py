@@ -268,10 +268,13 @@ class HHMM(MotionModel):
             ll = batch_log_likelihood(self.hyper, self._theta_batch(n), x, mask, o)
         return make_score(np.asarray(ll) - self.transform.log_jacobian(offsets, lengths), lengths)
 
-    def sample(self, key, num_sequences: int, num_timesteps: int) -> Samples:
+    def sample(self, key, num_sequences: int, num_timesteps: int, *, sequences: slice | None = None) -> Samples:
         """Generate (method.md §1.3): :math:`\\theta_n \\sim P(\\theta\\mid\\hat\\alpha)` per sequence, then states, then frames.
 
-        ``key`` is a JAX PRNG key or an int seed (``PRNGKey(seed)``).
+        ``key`` is a JAX PRNG key or an int seed (``PRNGKey(seed)``). ``sequences`` (a ``slice`` of
+        ``range(num_sequences)``, step 1) returns only those sequences of the ``num_sequences``,
+        equal to the matching rows of the whole call and drawn at the cost of the chunks
+        (:func:`~posehmm.learn.generator.sample_chunks`) they fall in.
 
         Returns:
             :class:`Samples` with NumPy arrays ``x (N, T, D)``, ``states (N, T)`` and ``theta``.
@@ -279,7 +282,7 @@ class HHMM(MotionModel):
         self._require_fitted()
         num_sequences, num_timesteps = check_sample_args(num_sequences, num_timesteps)
         theta, states, x = generator.sample_hhmm(as_key(key), self.hyper, num_sequences, num_timesteps,
-                                                 tied_means=self.tied_means)
+                                                 tied_means=self.tied_means, sequences=sequences)
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
