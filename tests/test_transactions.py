@@ -427,3 +427,64 @@ def test_an_interrupted_adversarial_fit_leaves_neither_model_nor_log(tmp_path):
     line = one_error_line(r.stderr)
     assert r.returncode == 2 and "2 epochs done" in line and "1 asked for" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz.checkpoint"]
+
+
+# ---------------------------------------------------------------------------- overlapping outputs
+
+def test_one_command_cannot_name_one_output_twice_or_nest_them(tmp_path, capsys):
+    """The measured loss: ``--out a.npz --log-dir a.npz`` left a folder of logs where the model was."""
+    with _files.transaction() as t:
+        t.claim(tmp_path / "a.npz", "--out")
+        with pytest.raises(_files.OutputClaimedError, match="names the same output as --out"):
+            t.claim(tmp_path / "a.npz", "--log-dir")
+        t.claim(tmp_path / "alog", "--log-dir")
+        with pytest.raises(_files.OutputClaimedError, match="lie one inside the other"):
+            t.claim(tmp_path / "alog" / "r.json", "--json")
+    rc, _, err = run(capsys, "fit", "demo", "--method", "hhmm-a", "--states", "2", "--epochs", "1",
+                     "--out", tmp_path / "m.npz", "--log-dir", tmp_path / "m.npz")
+    assert rc == 2 and "names the same output as --out" in one_error_line(err)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_commit_that_cannot_complete_puts_nothing_in_place(tmp_path):
+    with pytest.raises(OSError, match="now a folder"):
+        with _files.transaction() as t:
+            t.claim(tmp_path / "r.json")
+            t.claim(tmp_path / "r.gif")
+            _files.atomic_write_text(tmp_path / "r.json", "{}")
+            _files.atomic_write_text(tmp_path / "r.gif", "gif")
+            (tmp_path / "r.gif").mkdir()          # someone made a folder there meanwhile
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.gif"] and not any((tmp_path / "r.gif").iterdir())
+
+
+def test_outputs_inside_a_folder_another_process_writes_are_refused(tmp_path, capsys):
+    folder = tmp_path / "s"
+    folder.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(folder)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "claimed"
+        rc, _, err = run(capsys, "score", "--model", tmp_path / "m.npz", "demo", "--json", folder / "x.json")
+        assert rc == 2 and f"which another posehmm process (pid {holder.pid}) is writing" in one_error_line(err)
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+    (folder / "old.txt").write_text("old")
+    inner = folder / "x.json"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(inner)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "claimed"
+        with pytest.raises(_files.OutputClaimedError, match=f"holds an output another posehmm process \\(pid {holder.pid}\\)"):
+            with _files.transaction() as t:
+                t.claim(folder, "--out")
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+
+
+def test_a_file_output_ending_in_a_slash_is_refused(tmp_path):
+    from posehmm.cli._options import check_output
+
+    with pytest.raises(InvalidValueError, match="names a folder"):
+        check_output("--json", f"{tmp_path}/r.json/", suffixes=(".json",))

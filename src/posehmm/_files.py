@@ -280,6 +280,8 @@ class Transaction:
     def __init__(self):
         self.claims: dict[str, int] = {}          # real target path -> fd of its claim file
         self.claim_files: dict[str, str] = {}
+        self.flags: dict[str, str] = {}           # real target path -> the option that named it
+        self.deferred: set[str] = set()           # the claimed targets whose writes wait for the commit
         self.pending: dict[str, tuple[str, bool]] = {}   # real target path -> (temporary path, folder)
         self.committed = False
 
@@ -288,7 +290,7 @@ class Transaction:
         return os.path.realpath(target)
 
     def defers(self, target) -> bool:
-        return not self.committed and self._key(target) in self.claims
+        return not self.committed and self._key(target) in self.deferred
 
     def defer(self, tmp: str, target, folder: bool) -> None:
         key = self._key(target)
@@ -302,20 +304,33 @@ class Transaction:
         hit = self.pending.get(self._key(output_target(path)))
         return Path(hit[0]) if hit else Path(path)
 
-    def claim(self, path, flag: str = "output") -> Path:
+    def claim(self, path, flag: str = "output", *, defer: bool = True) -> Path:
         """Claim output ``path`` (its target, for a link) for this process until :meth:`commit` or
-        :meth:`release`. Raises :class:`OutputClaimedError` naming the process that holds it."""
+        :meth:`release`; with ``defer``, writes to it wait for :meth:`commit`. Raises
+        :class:`OutputClaimedError` naming the process that holds it (or an output of its folders or
+        inside it), or when this command already names the same output, or one inside the other."""
         target = output_target(path)
         key = self._key(target)
-        if key in self.claims:
+        if key in self.claims and self.flags.get(key) == flag:
             return target
-        claim_file = os.path.join(os.path.dirname(key), f".{os.path.basename(key)}{CLAIM_SUFFIX}")
+        for other, other_flag in self.flags.items():
+            if other == key:
+                raise OutputClaimedError(f"{flag} {path} names the same output as {other_flag}; give each its own path")
+            if key.startswith(other.rstrip(os.sep) + os.sep) or other.startswith(key.rstrip(os.sep) + os.sep):
+                raise OutputClaimedError(f"{flag} {path} and {other_flag} {other} lie one inside the other; "
+                                         "give outputs that do not overlap")
         try:
             import fcntl
         except ImportError:                  # no advisory locks (Windows): no claims
             return target
+        _check_foreign_claims(key, flag, path)
+        claim_file = _claim_file(key)
         while True:
-            fd = os.open(claim_file, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fd = os.open(claim_file, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise OSError(exc.errno, f"{flag} {path}: cannot write beside it ({exc.strerror})",
+                              os.path.dirname(key)) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -337,17 +352,28 @@ class Transaction:
         os.write(fd, f"{os.getpid()}\n".encode())
         self.claims[key] = fd
         self.claim_files[key] = claim_file
+        self.flags[key] = flag
+        if defer:
+            self.deferred.add(key)
         return target
 
     def commit(self) -> None:
         """Put every deferred output in place, with the signals held back, then release the claims."""
         with signals_held():
+            for key, (_, folder) in self.pending.items():      # nothing is renamed unless all can be
+                if folder and os.path.lexists(key) and not os.path.isdir(key):
+                    raise OSError(20, "the output folder is now a file; nothing was written", key)
+                if not folder and os.path.isdir(key):
+                    raise OSError(21, "the output is now a folder; nothing was written", key)
             for key, (tmp, folder) in list(self.pending.items()):
-                if folder:
-                    replace_folder(tmp, key)
-                else:
-                    os.replace(tmp, key)
-                    _PARTIAL.discard(tmp)
+                try:
+                    if folder:
+                        replace_folder(tmp, key)
+                    else:
+                        os.replace(tmp, key)
+                        _PARTIAL.discard(tmp)
+                except OSError as exc:
+                    raise OSError(exc.errno, exc.strerror, key) from None
                 del self.pending[key]
             for folder in {os.path.dirname(k) for k in self.claims}:
                 _fsync_dir(folder)
@@ -373,6 +399,50 @@ class Transaction:
                 pass
         self.claims.clear()
         self.claim_files.clear()
+        self.flags.clear()
+        self.deferred.clear()
+
+
+def _claim_file(key: str) -> str:
+    return os.path.join(os.path.dirname(key), f".{os.path.basename(key)}{CLAIM_SUFFIX}")
+
+
+def _holder(claim_file: str) -> str | None:
+    """The pid in ``claim_file`` if a live process holds its lock, else None."""
+    import fcntl
+
+    try:
+        fd = os.open(claim_file, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return os.read(fd, 64).decode("ascii", "replace").strip() or "unknown"
+    except OSError:
+        return None
+    finally:
+        os.close(fd)                         # closing drops a lock we got
+    return None
+
+
+def _check_foreign_claims(key: str, flag: str, path) -> None:
+    """Refuse an output inside a folder another process is writing, or a folder holding one of its outputs."""
+    folder = os.path.dirname(key)
+    while folder and folder != os.path.dirname(folder):
+        pid = _holder(_claim_file(folder))
+        if pid is not None:
+            raise OutputClaimedError(f"{flag} {path} is inside {folder}, which another posehmm process (pid {pid}) "
+                                     "is writing; wait for it to finish or choose another place")
+        folder = os.path.dirname(folder)
+    if os.path.isdir(key) and not os.path.islink(key):
+        for root, _, names in os.walk(key):
+            for name in names:
+                if name.endswith(CLAIM_SUFFIX):
+                    pid = _holder(os.path.join(root, name))
+                    if pid is not None:
+                        raise OutputClaimedError(f"{flag} {path} holds an output another posehmm process (pid {pid}) "
+                                                 "is writing; wait for it to finish or choose another place")
 
 
 _ACTIVE: Transaction | None = None
@@ -402,9 +472,10 @@ def active_transaction() -> Transaction | None:
     return _ACTIVE
 
 
-def claim(path, flag: str = "output") -> Path:
-    """Claim output ``path`` in the active transaction (a no-op outside one); returns its target."""
-    return _ACTIVE.claim(path, flag) if _ACTIVE is not None else output_target(path)
+def claim(path, flag: str = "output", *, defer: bool = True) -> Path:
+    """Claim output ``path`` in the active transaction (a no-op outside one); returns its target.
+    ``defer=False`` only locks it (a folder written as the command runs, e.g. a resume checkpoint)."""
+    return _ACTIVE.claim(path, flag, defer=defer) if _ACTIVE is not None else output_target(path)
 
 
 def commit_outputs() -> None:

@@ -187,6 +187,8 @@ def check_output(flag: str, path, *, suffixes: tuple[str, ...] | None, inputs=()
     from ..errors import InvalidValueError
 
     p = Path(path)
+    if not folder and str(path).endswith(("/", os.sep)):
+        raise InvalidValueError(f"{flag} {path} ends with '/', which names a folder; give a file name")
     target = output_target(p)
     link = " (a symbolic link to it)" if target != p else ""
     if target.is_dir() and not folder:

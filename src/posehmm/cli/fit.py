@@ -186,6 +186,13 @@ def run_fit(args) -> int:
         if here == ckpt or ckpt.is_relative_to(here) or here.is_relative_to(ckpt):
             raise InvalidValueError(f"--log-dir {log_dir} overlaps the checkpoint folder {options['checkpoint_dir']} "
                                     "that --resume needs; choose another folder")
+    if "checkpoint_dir" in options:          # written as the fit runs (for --resume): locked, not deferred
+        from .._files import OutputClaimedError, claim
+
+        try:
+            claim(options["checkpoint_dir"], "--out (its checkpoint folder)", defer=False)
+        except OutputClaimedError as exc:
+            raise InvalidValueError(str(exc)) from None
     if args.resume:
         from ..learn.adversarial import CHECKPOINT_NAME
 

@@ -74,6 +74,12 @@ def run_reproduce(args) -> int:
     from ..experiments.reproduce import ReproduceConfig, reproduce
     from ._options import check_output
 
+    from pathlib import Path
+
+    from ..errors import InvalidValueError
+
+    if not Path(args.data_dir).is_dir():
+        raise InvalidValueError(f"--data-dir {args.data_dir}: no such folder")
     if args.protocol == "loso":
         return _run_loso(args)
     cfg = ReproduceConfig.quick() if args.quick else ReproduceConfig()
@@ -109,7 +115,7 @@ def run_reproduce(args) -> int:
     out = check_output("--out", args.out, suffixes=None, inputs=[args.data_dir], force=args.force, folder=True)
     with atomic_dir(out) as tmp:
         results = reproduce(args.data_dir, tmp, cfg, log=_log(args))
-    print(f"wrote {args.out}/tables.md, results.json, CSVs and figures in {results['seconds']:.0f} s")
+    print(f"wrote {Path(args.out) / 'tables.md'}, results.json, CSVs and figures in {results['seconds']:.0f} s")
     return 0
 
 
@@ -134,5 +140,7 @@ def _run_loso(args) -> int:
     with atomic_dir(out) as tmp:
         results = run_loso(args.data_dir, cfg, log=_log(args))
         write_loso(tmp, results)
-    print(f"wrote {args.out}/tables_loso.md and loso.json in {results['seconds']:.0f} s")
+    from pathlib import Path
+
+    print(f"wrote {Path(args.out) / 'tables_loso.md'} and loso.json in {results['seconds']:.0f} s")
     return 0
