@@ -40,8 +40,9 @@ def parse_float(token: str, where: str, what: str = "a number", *, allow_inf: bo
                 bounded: bool = False) -> float:
     """``float(token)``, finite, or :class:`DataFormatError` ``"<where>: expected <what>, got '<token>'"``.
 
-    ``bounded``: also refuse a magnitude above :data:`~posehmm.data.motion.MAX_ABS_VALUE` (lengths,
-    offsets: values that meet the channels in forward kinematics).
+    ``bounded``: also refuse a finite magnitude above :data:`~posehmm.data.motion.MAX_ABS_VALUE`
+    (lengths, offsets: values that meet the channels in forward kinematics); with ``allow_inf``,
+    ``inf`` and ``-inf`` themselves still pass.
     """
     try:
         value = float(token)
@@ -49,7 +50,7 @@ def parse_float(token: str, where: str, what: str = "a number", *, allow_inf: bo
         raise DataFormatError(f"{where}: expected {what}, got {_show(token)}") from None
     if math.isnan(value) or (math.isinf(value) and not allow_inf):
         raise DataFormatError(f"{where}: expected {what} (finite), got {_show(token)}")
-    if bounded and abs(value) > MAX_ABS_VALUE:
+    if bounded and math.isfinite(value) and abs(value) > MAX_ABS_VALUE:
         raise DataFormatError(f"{where}: expected {what} within ±{bound_text()}, got {_show(token)}")
     return value
 

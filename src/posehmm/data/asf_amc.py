@@ -13,6 +13,7 @@ shared by all subjects), though forward kinematics then uses the other subject's
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from ..errors import DataFormatError, InvalidValueError
 from ._text import decode, load_text, parse_float, parse_floats, split_lines
-from .motion import Motion, check_channel_bound, checked_frame_rate
+from .motion import MAX_ABS_VALUE, Motion, bound_text, check_channel_bound, checked_frame_rate
 from .skeleton import AsfBone, AsfSkeleton
 
 __all__ = ["read_asf", "parse_asf", "read_amc", "parse_amc", "CMU_FRAME_RATE"]
@@ -48,7 +49,10 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
 
     Raises:
         DataFormatError: ``"<source>:<line>: expected ..."`` for a missing section, a malformed
-            field, an unknown bone in the hierarchy, or a dof/limit count mismatch.
+            field, an unknown bone in the hierarchy, a dof/limit count mismatch, or a root
+            ``position``/``orientation``, bone ``direction``, ``length``, ``axis`` or finite
+            ``limits`` value beyond ``MAX_ABS_VALUE`` (:mod:`posehmm.data.motion`; the message
+            names the bone and the field).
     """
     lines = split_lines(decode(text))
     fields: dict = {"name": "skeleton", "version": "1.10", "documentation": ""}
@@ -117,14 +121,14 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
             elif head in ("position", "orientation"):
                 if len(toks) != 4:
                     raise DataFormatError(f"{where}: expected 3 numbers after {head}, got {len(toks) - 1}")
-                root[head] = tuple(parse_floats(toks[1:], where, bounded=True))
+                root[head] = tuple(parse_floats(toks[1:], where, f"a number for root {head}", bounded=True))
             else:
                 raise DataFormatError(f"{where}: expected order/axis/position/orientation in :root, got {toks[0]!r}")
         elif section == ":bonedata":
             if head == "begin":
                 if bone is not None:
                     raise DataFormatError(f"{where}: 'begin' inside a bone block (missing 'end' for line {bone_line})")
-                bone, bone_line, limits_open = {"limits": []}, lineno, False
+                bone, bone_line, limits_open = {"limits": [], "limit_lines": []}, lineno, False
                 continue
             if bone is None:
                 raise DataFormatError(f"{where}: expected 'begin' of a bone block, got {toks[0]!r}")
@@ -134,7 +138,9 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
                 continue
             if limits_open and head not in ("id", "name", "direction", "length", "axis", "dof", "limits",
                                             "bodymass", "cofmass"):
-                bone["limits"].extend(parse_floats(toks, where, "a limit value", allow_inf=True))
+                values = parse_floats(toks, where, "a limit value", allow_inf=True)
+                bone["limits"].extend(values)
+                bone["limit_lines"].extend([lineno] * len(values))
                 continue
             limits_open = False
             if head == "id":
@@ -151,22 +157,26 @@ def parse_asf(text: str | bytes, source: str = "<asf>") -> AsfSkeleton:
             elif head == "direction":
                 if len(toks) != 4:
                     raise DataFormatError(f"{where}: expected 3 numbers after direction, got {len(toks) - 1}")
-                bone["direction"] = tuple(parse_floats(toks[1:], where))
+                bone["direction"] = tuple(parse_floats(toks[1:], where, "a direction number"))
+                bone["direction_line"] = lineno
             elif head == "length":
                 if len(toks) != 2:
                     raise DataFormatError(f"{where}: expected 'length L'")
-                bone["length"] = parse_float(toks[1], where, "a bone length", bounded=True)
+                bone["length"] = parse_float(toks[1], where, "a bone length")
+                bone["length_line"] = lineno
             elif head == "axis":
                 if len(toks) != 5:
                     raise DataFormatError(f"{where}: expected 'axis ax ay az ORDER', got {line[:40]!r}")
-                bone["axis"] = tuple(parse_floats(toks[1:4], where))
+                bone["axis"] = tuple(parse_floats(toks[1:4], where, "an axis angle"))
                 bone["axis_order"] = toks[4]
                 bone["axis_line"] = lineno
             elif head == "dof":
                 bone["dofs"] = tuple(t.lower() for t in toks[1:])
                 bone["dof_line"] = lineno
             elif head == "limits":
-                bone["limits"].extend(parse_floats(toks[1:], where, "a limit value", allow_inf=True))
+                values = parse_floats(toks[1:], where, "a limit value", allow_inf=True)
+                bone["limits"].extend(values)
+                bone["limit_lines"].extend([lineno] * len(values))
                 bone["limits_line"] = lineno
                 limits_open = True
             elif head in ("bodymass", "cofmass"):
@@ -211,6 +221,7 @@ def _make_bone(b: dict, source: str, line: int) -> AsfBone:
     for key in ("name", "direction", "length"):
         if key not in b:
             raise DataFormatError(f"{source}:{line}: bone block has no '{key}' line")
+    _check_bone_bounds(b, source)
     dofs = b.get("dofs", ())
     limits = b["limits"]
     if limits and len(limits) != 2 * len(dofs):
@@ -222,6 +233,31 @@ def _make_bone(b: dict, source: str, line: int) -> AsfBone:
                        limits=tuple(zip(limits[0::2], limits[1::2])), id=b.get("id"))
     except InvalidValueError as exc:
         raise DataFormatError(f"{source}:{line}: {exc}") from None
+
+
+def _check_bone_bounds(b: dict, source: str) -> None:
+    """Refuse a bone's ``direction``, ``length``, ``axis`` or ``limits`` value beyond
+    :data:`~posehmm.data.motion.MAX_ABS_VALUE` in magnitude (file units, axis angles and limits in
+    the skeleton's angle unit), with ``"<source>:<line>: bone <name>: expected ..."``.
+
+    These meet the channels in forward kinematics (``direction * length``, the axis rotations), where
+    a 1e308 overflows to inf and then NaN positions; CMU files hold unit directions, lengths under 20,
+    axis angles and limits within ±180. A limit may be ``-inf`` or ``inf`` (an unlimited dof, as in
+    the ASF specification); a zero direction is a zero-length bone, as is ``length 0`` (directions
+    are used as written, not normalised).
+    """
+    name = b["name"]
+    checks = [("a direction component", b["direction"], [b["direction_line"]] * 3, False),
+              ("a length", (b["length"],), [b["length_line"]], False)]
+    if "axis" in b:
+        checks.append(("an axis angle", b["axis"], [b["axis_line"]] * 3, False))
+    checks.append(("a limit", b["limits"], b["limit_lines"], True))
+    for what, values, lines, inf_ok in checks:
+        for value, lineno in zip(values, lines):
+            if abs(value) > MAX_ABS_VALUE and not (inf_ok and math.isinf(value)):
+                extra = " (or -inf / inf)" if inf_ok else ""
+                raise DataFormatError(f"{source}:{lineno}: bone {name}: expected {what} within ±{bound_text()}"
+                                      f"{extra}, got {value:.6g}")
 
 
 # --------------------------------------------------------------------------- AMC

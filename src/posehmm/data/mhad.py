@@ -40,8 +40,9 @@ def read_mhad_markers(path, *, frame_rate: float | None = None, num_markers: int
 
     Raises:
         DataFormatError: ``"<path>:<line>: ..."`` for an empty file, a wrong column count, a
-            non-numeric value, a marker coordinate beyond ``MAX_ABS_VALUE``, a non-integer frame
-            index, timestamps that do not increase or that give a rate outside ``FRAME_RATE_RANGE``.
+            non-numeric value, a non-integer frame index, a marker coordinate beyond
+            ``MAX_ABS_VALUE`` (the message names the frame by the file's own frame-index column),
+            timestamps that do not increase or that give a rate outside ``FRAME_RATE_RANGE``.
     """
     text, source = load_text(path)
     return parse_mhad_markers(text, source, frame_rate=frame_rate, num_markers=num_markers)
@@ -68,13 +69,14 @@ def parse_mhad_markers(text: str | bytes, source: str = "<mhad>", *, frame_rate:
     if not rows:
         raise DataFormatError(f"{source}:1: expected rows of {width} whitespace-separated numbers, the file is empty")
     data = numeric_table(rows, row_lines, source)
-    check_channel_bound(data[:, :-2], marker_channel_names(num_markers), source,
-                        lambda t, c: (f"frame {t + 1}", row_lines[t]))
     index, stamps = data[:, -2], data[:, -1]
     bad = np.flatnonzero((index != np.round(index)) | (np.abs(index) > 2**53))
     if bad.size:
         raise DataFormatError(f"{source}:{row_lines[bad[0]]}: expected an integer frame index in column {width - 1}, "
                               f"got {rows[bad[0]][-2]!r}")
+    # The frame as the file numbers it (its frame-index column, 0-based in MHAD), as AMC errors do.
+    check_channel_bound(data[:, :-2], marker_channel_names(num_markers), source,
+                        lambda t, c: (f"frame {int(index[t])}", row_lines[t]))
     steps = np.diff(stamps)
     if steps.size and not np.all(steps > 0):
         k = int(np.flatnonzero(~(steps > 0))[0]) + 1

@@ -45,7 +45,7 @@ def frame_rate_in_range(rate: float) -> bool:
     """Whether ``rate`` is a number within :data:`FRAME_RATE_RANGE`."""
     try:
         r = float(rate)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return False
     return FRAME_RATE_RANGE[0] <= r <= FRAME_RATE_RANGE[1]
 

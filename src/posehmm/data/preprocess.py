@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from fnmatch import fnmatchcase
 from typing import Sequence
 
@@ -41,7 +41,8 @@ import numpy as np
 from ..errors import InvalidValueError, ModelFileError, ShapeError
 from .body_parts import BODY_PARTS, channel_body_parts
 from .heading import euler_asf_to_matrix, has_asf_root, matrix_to_euler_asf, remove_heading, restore_heading
-from .motion import Motion
+from .motion import FRAME_RATE_RANGE, MAX_ABS_VALUE, Motion, bound_text, frame_rate_in_range
+from .pipeline_record import MAX_WINDOW, RecordChecker, checked_record, show
 from .stages import (FRAME_RATE_RTOL, centre_and_downsample, circular_centre, downsample_factor, euler_mask,
                      format_rates, is_euler_channel, is_rotation_channel, prepare_frames, resample, same_frame_rate)
 
@@ -66,9 +67,10 @@ class PreprocessConfig:
     """Settings of a :class:`Pipeline` (all JSON-serialisable).
 
     Attributes:
-        target_fps: output frame rate; the input is downsampled by the integer factor
-            ``round(fps / target_fps)`` (an error when the ratio is not an integer). None keeps
-            the input rate; an input already at or below the target is kept as is.
+        target_fps: output frame rate, within ``FRAME_RATE_RANGE`` (:mod:`posehmm.data.motion`); the
+            input is downsampled by the integer factor ``round(fps / target_fps)`` (an error when
+            the ratio is not an integer). None keeps the input rate; an input already at or below
+            the target is kept as is.
         heading: ``"auto"`` (remove heading when all six ``root_*`` channels are present and the
             root rotation channels come in ASF order rx, ry, rz), True (required) or False.
         unwrap: unwrap Euler-angle channels (see :func:`is_euler_channel`) over time.
@@ -79,8 +81,9 @@ class PreprocessConfig:
         std_floor: z-scores divide by ``max(std, std_floor)`` (same units as ``drop_std``),
             method.md §5.6.
         drop: extra channels to drop, as names or shell patterns (``"root_*"``).
-        window: window length ``T`` in output frames, or None for whole sequences.
-        stride: window stride (default ``window``: non-overlapping).
+        window: window length ``T`` in output frames (2 to ``MAX_WINDOW`` = 100000), or None for
+            whole sequences.
+        stride: window stride, 1 to ``MAX_WINDOW`` (default ``window``: non-overlapping).
         short: what to do with a sequence shorter than ``window``: ``"resample"`` (linear, to
             ``window`` frames, as C20) or ``"drop"``.
         velocity: append first differences of the z-scored frames.
@@ -99,18 +102,19 @@ class PreprocessConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "drop", tuple(self.drop))
-        if self.target_fps is not None and not (math.isfinite(self.target_fps) and self.target_fps > 0):
-            raise InvalidValueError(f"target_fps must be a positive number or None, got {self.target_fps}")
+        if self.target_fps is not None and not frame_rate_in_range(self.target_fps):
+            raise InvalidValueError(f"target_fps must be None or a number of frames per second from "
+                                    f"{FRAME_RATE_RANGE[0]:g} to {FRAME_RATE_RANGE[1]:g}, got {self.target_fps}")
         if self.heading not in (True, False, "auto"):
             raise InvalidValueError(f"heading must be True, False or 'auto', got {self.heading!r}")
         for name in ("drop_std", "std_floor"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise InvalidValueError(f"{name} must be a finite number >= 0, got {v}")
-        if self.window is not None and int(self.window) < 2:
-            raise InvalidValueError(f"window must be >= 2 frames or None, got {self.window}")
-        if self.stride is not None and (self.window is None or int(self.stride) < 1):
-            raise InvalidValueError(f"stride must be >= 1 and needs a window, got stride={self.stride}, "
+            if not (math.isfinite(v) and 0 <= v <= MAX_ABS_VALUE):
+                raise InvalidValueError(f"{name} must be a number from 0 to {bound_text()}, got {v}")
+        if self.window is not None and not 2 <= int(self.window) <= MAX_WINDOW:
+            raise InvalidValueError(f"window must be None or 2 to {MAX_WINDOW} frames, got {self.window}")
+        if self.stride is not None and (self.window is None or not 1 <= int(self.stride) <= MAX_WINDOW):
+            raise InvalidValueError(f"stride must be 1 to {MAX_WINDOW} and needs a window, got stride={self.stride}, "
                                     f"window={self.window}")
         if self.short not in ("resample", "drop"):
             raise InvalidValueError(f"short must be 'resample' or 'drop', got {self.short!r}")
@@ -401,36 +405,28 @@ class Pipeline:
 
     @classmethod
     def from_dict(cls, obj: dict, where: str = "pipeline") -> "Pipeline":
-        """Inverse of :meth:`to_dict`; raises :class:`ModelFileError` when malformed."""
+        """Inverse of :meth:`to_dict`, for a record read from a file (``where`` names it).
+
+        Every field :meth:`to_dict` writes is checked before use, so that a hand-edited or corrupt
+        record fails here, not as an overflow downstream: no unknown or missing field; numbers of
+        the right type (``bool`` is not a number); ``source_fps``, ``frame_rate`` and
+        ``config.target_fps`` within :data:`~posehmm.data.motion.FRAME_RATE_RANGE`, ``frame_rate``
+        an integer fraction of ``source_fps`` (the one ``target_fps`` gives); ``window`` and
+        ``stride`` within 2 (1) to ``MAX_WINDOW``; ``channel_names`` distinct strings; ``kept``
+        increasing indices into them; ``mean``, ``scale``, ``fill``, ``std`` finite within
+        ``±MAX_ABS_VALUE``, of lengths ``D`` (``kept``) or ``C`` (channels), ``std >= 0`` and
+        ``scale >= max(std, MIN_SCALE)`` (:mod:`posehmm.data.pipeline_record`); ``angle_center``
+        null or within ±180 degrees, a number for each Euler channel when ``config.unwrap``.
+
+        Raises:
+            ModelFileError: ``"<where>: preprocessing field <name>: ..."``, one line.
+        """
         if not isinstance(obj, dict) or obj.get("format") != FORMAT:
             raise ModelFileError(f"{where}: not a posehmm preprocessing pipeline (format != {FORMAT!r})")
-        if obj.get("version") != FORMAT_VERSION:
-            raise ModelFileError(f"{where}: unsupported pipeline version {obj.get('version')!r}, "
+        if obj.get("version") != FORMAT_VERSION or isinstance(obj.get("version"), bool):
+            raise ModelFileError(f"{where}: unsupported pipeline version {show(obj.get('version'))}, "
                                  f"expected {FORMAT_VERSION}")
-        try:
-            known = {f.name for f in fields(PreprocessConfig)}
-            cfg = dict(obj["config"])
-            unknown = set(cfg) - known
-            if unknown:
-                raise ModelFileError(f"{where}: unknown config keys {sorted(unknown)}")
-            cfg["drop"] = tuple(cfg.get("drop", ()))
-            names = [str(n) for n in obj["channel_names"]]
-            c = len(names)
-            p = cls(config=PreprocessConfig(**cfg), channel_names=names, source_fps=float(obj["source_fps"]),
-                    frame_rate=float(obj["frame_rate"]), heading=bool(obj["heading"]), kept=obj["kept"],
-                    mean=obj["mean"], scale=obj["scale"], fill=obj["fill"], std=obj["std"],
-                    angle_center=[np.nan if v is None else v for v in obj["angle_center"]],
-                    num_training_frames=int(obj.get("num_training_frames", 0)))
-        except ModelFileError:
-            raise
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelFileError(f"{where}: malformed pipeline ({type(exc).__name__}: {exc})") from None
-        d = p.kept.size
-        if (p.mean.shape != (d,) or p.scale.shape != (d,) or p.fill.shape != (c,) or p.std.shape != (c,)
-                or p.angle_center.shape != (c,) or (d and (p.kept.min() < 0 or p.kept.max() >= c))
-                or not np.all(p.scale > 0)):
-            raise ModelFileError(f"{where}: inconsistent pipeline arrays ({c} channels, {d} kept)")
-        return p
+        return cls(**checked_record(obj, RecordChecker(where), PreprocessConfig))
 
     @classmethod
     def from_json(cls, text: str, where: str = "pipeline") -> "Pipeline":
@@ -445,3 +441,4 @@ class Pipeline:
         return (f"Pipeline: {len(self.channel_names)} channels at {self.source_fps:g} fps -> {self.dim} kept at "
                 f"{self.frame_rate:g} fps (heading {'removed' if self.heading else 'kept'}, "
                 f"window={self.config.window}, velocity={self.config.velocity})")
+

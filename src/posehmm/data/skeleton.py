@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import InvalidValueError
 from .body_parts import BODY_PARTS, body_part_channels
 from .kinematics import JointPlan, Skeleton
+from .motion import MAX_ABS_VALUE, bound_text
 from .rotations import axis_frame, matrices_to_euler, rotation_matrices
 
 __all__ = [
@@ -67,12 +68,16 @@ TRANSLATION_DOFS = ("tx", "ty", "tz")
 
 
 def _tuple3(v, what: str) -> tuple[float, float, float]:
+    """3 finite numbers within ±MAX_ABS_VALUE (:mod:`posehmm.data.motion`): they meet the channels in
+    forward kinematics, where a larger one overflows to inf and NaN."""
     try:
         out = tuple(float(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v))
     except (TypeError, ValueError):
         raise InvalidValueError(f"{what} must be 3 finite numbers, got {v!r}") from None
     if len(out) != 3 or not all(math.isfinite(x) for x in out):
         raise InvalidValueError(f"{what} must be 3 finite numbers, got {v!r}")
+    if any(abs(x) > MAX_ABS_VALUE for x in out):
+        raise InvalidValueError(f"{what} must be 3 numbers within ±{bound_text()}, got {v!r}")
     return out
 
 
@@ -109,8 +114,9 @@ class AsfBone:
         object.__setattr__(self, "direction", _tuple3(self.direction, f"bone {self.name} direction"))
         object.__setattr__(self, "axis", _tuple3(self.axis, f"bone {self.name} axis"))
         length = float(self.length)
-        if not math.isfinite(length) or length < 0:
-            raise InvalidValueError(f"bone {self.name} length must be finite and >= 0, got {self.length!r}")
+        if not math.isfinite(length) or not 0 <= length <= MAX_ABS_VALUE:
+            raise InvalidValueError(f"bone {self.name} length must be a number from 0 to {bound_text()}, "
+                                    f"got {self.length!r}")
         object.__setattr__(self, "length", length)
         order = str(self.axis_order).upper()
         if len(order) != 3 or sorted(order) != ["X", "Y", "Z"]:
@@ -122,6 +128,9 @@ class AsfBone:
             raise InvalidValueError(f"bone {self.name} dofs must be distinct tokens from {_VALID_DOFS}, got {dofs}")
         object.__setattr__(self, "dofs", dofs)
         limits = tuple((float(lo), float(hi)) for lo, hi in self.limits)
+        if any(math.isnan(x) or (math.isfinite(x) and abs(x) > MAX_ABS_VALUE) for lim in limits for x in lim):
+            raise InvalidValueError(f"bone {self.name} limits must be numbers within ±{bound_text()} or ±inf, "
+                                    f"got {limits}")
         if limits and len(limits) != len(dofs):
             raise InvalidValueError(f"bone {self.name} has {len(dofs)} dofs but {len(limits)} limits")
         object.__setattr__(self, "limits", limits)
