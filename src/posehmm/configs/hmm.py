@@ -24,6 +24,16 @@ SCALE_FLOOR_HELP = ("with --centre, also divide each channel by max(its observed
                     "a good start)")
 
 
+DELTAS_HELP = ("dynamic features: the states also model each channel's delta (1) and delta-delta (2), HTS's "
+               "regression windows, and imputations and samples are the maximum-likelihood smooth trajectories "
+               "(Tokuda et al. 2000) instead of state means; 0 is frame-wise, the paper's model")
+
+
+def deltas_option():
+    """The ``deltas`` field: the number of dynamic windows (0, 1, 2; ``--deltas N``)."""
+    return option(0, low=0, high=2, flag="--deltas", metavar="N", help=DELTAS_HELP)
+
+
 def centre_option():
     """The ``centre`` field of the per-sequence transform (``--centre``)."""
     return option(False, flag="--centre", help=CENTRE_HELP)
@@ -49,6 +59,7 @@ class HMMConfig:
     seed: int = option(0, low=0, high=MAX_SEED)
     centre: bool = centre_option()
     scale_floor: float = scale_floor_option()
+    deltas: int = deltas_option()
 
     def __post_init__(self):
         check(self)
@@ -96,6 +107,10 @@ class EBConfig:
         scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
             scale_floor)`` (per sequence; the imputation is scaled back and scores include the
             log-Jacobian); 0 centres only.
+        deltas: dynamic features (:mod:`posehmm.models.dynamic`): 0 frame-wise (the paper), 1 adds
+            each channel's delta, 2 also its delta-delta; the model's emissions are then
+            ``(deltas + 1) D`` features and imputations and samples are maximum-likelihood
+            trajectories.
     """
 
     num_states: int = option(10, low=1, high=MAX_STATES)
@@ -116,6 +131,7 @@ class EBConfig:
     seed: int = option(0, low=0, high=MAX_SEED)
     centre: bool = centre_option()
     scale_floor: float = scale_floor_option()
+    deltas: int = deltas_option()
 
     def __post_init__(self):
         check(self)

@@ -86,6 +86,9 @@ class LosoConfig:
     for the synthesis scores (0: no synthesis or likelihood scores)."""
     adversarial_options: dict = field(default_factory=dict)
     """Extra :class:`~posehmm.learn.adversarial.AdversarialConfig` fields for HHMM-A."""
+    model_options: dict = field(default_factory=dict)
+    """Extra constructor options per method, e.g. ``{"hhmm-m": {"deltas": 2}}`` (a ``deltas`` option
+    shows in the method's name as ``+d2``)."""
 
     def validate(self) -> None:
         self.methods = tuple(registry.canonical(m) for m in self.methods)
@@ -161,10 +164,13 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                     t0 = time.perf_counter()
                     options = kind_options(method, adversarial_epochs=cfg.adversarial_epochs,
                                            adversarial_options=cfg.adversarial_options)
+                    options.update(cfg.model_options.get(method, {}))
                     model = fit_method(method, cfg.num_states, train, seed, options=options,
                                        centre=transform != "none",
                                        scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
                     name = method if transform == "none" else f"{method}+{transform}"
+                    if options.get("deltas"):
+                        name += f"+d{options['deltas']}"
                     rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
                            "fit_seconds": time.perf_counter() - t0, "parts": {}}
                     for part in PARTS:

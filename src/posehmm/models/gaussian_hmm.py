@@ -31,6 +31,7 @@ from ..learn.init import kmeans_params
 from ..registry import register_kind
 from ..hmm.inference import log_likelihood
 from ..transform import SequenceTransform
+from . import dynamic
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -86,8 +87,9 @@ class GaussianHMM(MotionModel):
 
     @property
     def emission_dim(self) -> int:
+        """``D``, the channels of the data (the model's emissions are ``(deltas + 1) D`` features)."""
         self._require_fitted()
-        return self.params.emission_dim
+        return self.params.emission_dim // (self.config.deltas + 1)
 
     @property
     def is_fitted(self) -> bool:
@@ -112,6 +114,10 @@ class GaussianHMM(MotionModel):
         seqs = check_sequences(sequences)
         if self.config.centre:
             seqs = [self.transform.forward(s)[0] for s in seqs]
+        if self.config.deltas:
+            seqs = dynamic.training_features(seqs, self.config.deltas)
+            if any(s.shape[0] == 0 for s in seqs):
+                raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
@@ -135,9 +141,11 @@ class GaussianHMM(MotionModel):
         """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
         return SequenceTransform(self.config.centre, self.config.scale_floor)
 
-    def _batch(self, sequences, observed=None):
+    def _batch(self, sequences, observed=None, *, features: bool = True):
+        """The padded batch of the data (``features``: in the model's feature space, with deltas)."""
         self._require_fitted()
-        return prepare(sequences, observed, self.params.emission_dim, self.params.means.dtype, self.transform)
+        b = prepare(sequences, observed, self.emission_dim, self.params.means.dtype, self.transform)
+        return dynamic.to_features(b, self.config.deltas) if features and self.config.deltas else b
 
     def _theta_batch(self, n: int) -> SequenceParams:
         p = self.params
@@ -165,6 +173,8 @@ class GaussianHMM(MotionModel):
         """
         self._require_fitted()
         n, t = check_sample_args(num_sequences, num_timesteps)
+        if self.config.deltas:
+            return self._sample_trajectories(key, n, t, sequences)
         if sequences is None:
             theta = self._theta_batch(n)
             states, x = sample_paths(as_key(key), self.params.initial_probs, self.params.log_sigma, theta, t)
@@ -177,14 +187,33 @@ class GaussianHMM(MotionModel):
         return Samples(x, states, SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(),
                                                  np.broadcast_to(mu, (k,) + mu.shape).copy()))
 
+    def _sample_trajectories(self, key, n: int, t: int, sequences) -> Samples:
+        """:meth:`sample` with deltas: state paths as without, frames the trajectories along them."""
+        key = as_key(key)
+        a, mu = np.asarray(self.params.transition_matrix), np.asarray(self.params.means)
+        views = SequenceParams(np.broadcast_to(a, (n,) + a.shape), np.broadcast_to(mu, (n,) + mu.shape))
+        states, _ = sample_paths(key, self.params.initial_probs, self.params.log_sigma, views, t, sequences=sequences)
+        first = 0 if sequences is None else sequences.indices(n)[0]
+        k = states.shape[0]
+        x = dynamic.sample_trajectories(jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
+                                        jnp.broadcast_to(self.params.means, (k,) + mu.shape), self.params.log_sigma,
+                                        first, order=self.config.deltas, num_timesteps=t)
+        return Samples(np.asarray(x), states, SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(),
+                                                             np.broadcast_to(mu, (k,) + mu.shape).copy()))
+
     def reconstruct(self, x, observed, *, adapt: bool = True):
-        """Posterior-mean imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy."""
+        """Imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy: the posterior
+        mean, or with deltas the maximum-likelihood trajectory (:mod:`posehmm.models.dynamic`)."""
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
-        b = self._batch(xs, obs)
+        b = self._batch(xs, obs, features=False)
         theta = self._theta_batch(b.x.shape[0])
-        out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, b.x,
-                     b.mask, b.observed)
+        if self.config.deltas:
+            out = dynamic.impute_trajectory(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
+                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+        else:
+            out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, b.x,
+                         b.mask, b.observed)
         rec = restore(out, b, self.transform, xs, obs)
         return rec[0] if single else rec
 

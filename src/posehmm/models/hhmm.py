@@ -36,6 +36,7 @@ from ..learn.map_em import map_em
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mean
 from ..registry import register_kind
 from ..transform import SequenceTransform
+from . import dynamic
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -134,8 +135,9 @@ class HHMM(MotionModel):
 
     @property
     def emission_dim(self) -> int:
+        """``D``, the channels of the data (the model's emissions are ``(deltas + 1) D`` features)."""
         self._require_fitted()
-        return self.hyper.emission_dim
+        return self.hyper.emission_dim // (self.config.deltas + 1)
 
     @property
     def is_fitted(self) -> bool:
@@ -170,6 +172,10 @@ class HHMM(MotionModel):
         """
         if self.config.centre:
             sequences = [self.transform.forward(s)[0] for s in check_sequences(sequences)]
+        if self.config.deltas:
+            sequences = dynamic.training_features(check_sequences(sequences), self.config.deltas)
+            if any(s.shape[0] == 0 for s in sequences):
+                raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
         self.hyper = hyper
@@ -186,11 +192,13 @@ class HHMM(MotionModel):
         """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
         return SequenceTransform(self.config.centre, self.config.scale_floor)
 
-    def _batch(self, sequences, observed=None):
+    def _batch(self, sequences, observed=None, *, features: bool = True):
         """A validated, padded :class:`~posehmm.models.batch.Batch`; ``observed`` is all True when not
-        given; transformed on the observed entries when ``config.centre``."""
+        given; transformed on the observed entries when ``config.centre``; in the model's feature
+        space (with deltas) when ``features``."""
         self._require_fitted()
-        return prepare(sequences, observed, self.hyper.emission_dim, self._dtype(), self.transform)
+        b = prepare(sequences, observed, self.emission_dim, self._dtype(), self.transform)
+        return dynamic.to_features(b, self.config.deltas) if features and self.config.deltas else b
 
     def _theta_batch(self, n: int, theta: SequenceParams | None = None) -> SequenceParams:
         pm = self.prior_theta() if theta is None else theta
@@ -281,8 +289,15 @@ class HHMM(MotionModel):
         """
         self._require_fitted()
         num_sequences, num_timesteps = check_sample_args(num_sequences, num_timesteps)
-        theta, states, x = generator.sample_hhmm(as_key(key), self.hyper, num_sequences, num_timesteps,
+        key = as_key(key)
+        theta, states, x = generator.sample_hhmm(key, self.hyper, num_sequences, num_timesteps,
                                                  tied_means=self.tied_means, sequences=sequences)
+        if self.config.deltas:      # the frames are the trajectories along the paths, under each theta_n
+            first = 0 if sequences is None else sequences.indices(num_sequences)[0]
+            x = np.asarray(dynamic.sample_trajectories(
+                jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
+                jnp.asarray(theta.means, self._dtype()), self.hyper.log_sigma, first, order=self.config.deltas,
+                num_timesteps=num_timesteps))
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
@@ -298,10 +313,15 @@ class HHMM(MotionModel):
         """
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
-        b = self._batch(xs, obs)
-        theta = self._adapt_batch(b.x, b.mask, b.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
-        out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, b.x,
-                     b.mask, b.observed)
+        b = self._batch(xs, obs, features=False)
+        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        theta = self._adapt_batch(fb.x, fb.mask, fb.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
+        if self.config.deltas:      # the maximum-likelihood trajectory (posehmm.models.dynamic)
+            out = dynamic.impute_trajectory(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
+                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+        else:
+            out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, b.x,
+                         b.mask, b.observed)
         rec = restore(out, b, self.transform, xs, obs)   # observed entries exactly as given, not x' s + m
         return rec[0] if single else rec
 
@@ -363,6 +383,8 @@ class AdversarialHHMM(HHMM):
         AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1),
                           **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
         super().__init__(num_states, dtype=dtype, **config)
+        if self.config.deltas:
+            raise InvalidValueError("deltas: not available for hhmm-a yet (dynamic features are for hmm and hhmm-m)")
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
                                     "has none (fit an HHMM with tie_means instead)")

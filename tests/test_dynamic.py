@@ -1,0 +1,139 @@
+"""Dynamic features in the HMM family (``deltas``): the imputation is the maximum-likelihood
+trajectory under the state posteriors, checked against brute-force enumeration of the state paths
+and a dense solve (float64); samples, files and the frame-wise limit."""
+
+from __future__ import annotations
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from posehmm.hmm import trajectory as tr
+from posehmm.models import HHMM, GaussianHMM
+from posehmm.models import dynamic
+from posehmm.params import HMMParams
+
+
+def tiny_model(deltas=2, q=2, d=2, seed=0):
+    rng = np.random.default_rng(seed)
+    k = deltas + 1
+    pi = rng.dirichlet(np.ones(q))
+    a = rng.dirichlet(np.ones(q) * 2, size=q)
+    means = rng.normal(size=(q, k * d))
+    log_sigma = rng.normal(scale=0.3, size=(q, k * d))
+    params = HMMParams(jnp.asarray(pi), jnp.asarray(a), jnp.asarray(means), jnp.asarray(log_sigma))
+    return GaussianHMM.from_params(params, deltas=deltas), (pi, a, means, log_sigma)
+
+
+def brute_posteriors(pi, a, means, log_sigma, f, fo):
+    """``gamma (T, Q)`` by enumerating every state path; features ``f (T, F)`` observed where ``fo``."""
+    t_len, q = f.shape[0], pi.shape[0]
+    var = np.exp(2 * log_sigma)
+    loglik = np.zeros((t_len, q))
+    for t in range(t_len):
+        for s in range(q):
+            o = fo[t]
+            loglik[t, s] = -0.5 * np.sum((np.log(2 * np.pi * var[s]) + (f[t] - means[s]) ** 2 / var[s])[o])
+    gamma = np.zeros((t_len, q))
+    for path in itertools.product(range(q), repeat=t_len):
+        lp = np.log(pi[path[0]]) + sum(np.log(a[path[i - 1], path[i]]) for i in range(1, t_len))
+        lp += sum(loglik[t, s] for t, s in enumerate(path))
+        w = np.exp(lp)
+        for t, s in enumerate(path):
+            gamma[t, s] += w
+    return gamma / gamma.sum(axis=1, keepdims=True)
+
+
+def dense_trajectory(gamma, means, log_sigma, x, observed, windows):
+    t_len, d = x.shape
+    k = len(windows)
+    inv = np.exp(-2 * log_sigma)
+    p = (gamma @ inv).reshape(t_len, k, d)
+    m = ((gamma @ (means * inv)).reshape(t_len, k, d)) / p
+    out = x.copy()
+    for c in range(d):
+        a_mat = np.zeros((t_len, t_len))
+        b = np.zeros(t_len)
+        for j, w in enumerate(windows):
+            h = len(w) // 2
+            wm = np.zeros((t_len, t_len))
+            ok = np.zeros(t_len, bool)
+            for u in range(t_len):
+                ok[u] = all(0 <= u + i - h < t_len for i, cf in enumerate(w) if cf != 0)
+                for i, cf in enumerate(w):
+                    if 0 <= u + i - h < t_len:
+                        wm[u, u + i - h] = cf
+            pj = p[:, j, c] * ok
+            a_mat += wm.T @ np.diag(pj) @ wm
+            b += wm.T @ (pj * m[:, j, c])
+        hid, obs = ~observed[:, c], observed[:, c]
+        out[hid, c] = np.linalg.solve(a_mat[np.ix_(hid, hid)], b[hid] - a_mat[np.ix_(hid, obs)] @ x[obs, c])
+    return out
+
+
+@pytest.mark.parametrize("deltas", [pytest.param(1, marks=pytest.mark.slow), 2])
+def test_reconstruct_is_the_ml_trajectory_under_brute_force_posteriors(deltas):
+    model, (pi, a, means, log_sigma) = tiny_model(deltas)
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(8, 2))
+    observed = rng.random((8, 2)) > 0.4
+    got = model.reconstruct(x, observed)
+    assert np.array_equal(got[observed], x[observed])
+    windows = dynamic.windows_of(deltas)
+    f, fo = dynamic.features_with_mask(jnp.asarray(x)[None], jnp.asarray(observed)[None], [8], deltas)
+    gamma = brute_posteriors(pi, a, means, log_sigma, np.asarray(f[0]), np.asarray(fo[0]))
+    want = dense_trajectory(gamma, means, log_sigma, x, observed, windows)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10)
+
+
+def test_without_deltas_the_imputation_is_the_posterior_mean_as_before():
+    model, (pi, a, means, log_sigma) = tiny_model(0, q=3, d=3)
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(6, 3))
+    observed = rng.random((6, 3)) > 0.5
+    gamma = brute_posteriors(pi, a, means, log_sigma, x, observed)
+    want = np.where(observed, x, gamma @ means)
+    np.testing.assert_allclose(model.reconstruct(x, observed), want, rtol=1e-9, atol=1e-10)
+
+
+def test_training_features_are_the_windows_where_they_fit():
+    x = np.arange(12.0).reshape(6, 2) ** 2
+    f = dynamic.training_features([x], 2)[0]
+    assert f.shape == (4, 6)
+    np.testing.assert_allclose(f[:, :2], x[1:-1])
+    np.testing.assert_allclose(f[:, 2:4], (x[2:] - x[:-2]) / 2)
+    np.testing.assert_allclose(f[:, 4:], x[2:] - 2 * x[1:-1] + x[:-2])
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(3)
+    t = np.arange(80)[:, None]
+    seqs = [np.sin(0.2 * t + ph) * np.array([1.0, 0.5, -0.7]) + 0.05 * rng.normal(size=(80, 3))
+            for ph in rng.uniform(0, 6, 6)]
+    return seqs, GaussianHMM(num_states=4, deltas=2, max_iter=20).fit(seqs), \
+        HHMM(num_states=4, deltas=2, max_iter=3).fit(seqs)
+
+
+@pytest.mark.slow
+def test_models_with_deltas_fit_sample_and_round_trip(fitted, tmp_path):
+    seqs, hmm, hhmm = fitted
+    for model in (hmm, hhmm):
+        assert model.emission_dim == 3 and model.config.deltas == 2
+        s = model.sample(0, 20, 50)
+        assert s.x.shape == (20, 50, 3) and np.all(np.isfinite(s.x))
+        part = model.sample(0, 20, 50, sequences=slice(16, 20))
+        np.testing.assert_allclose(part.x, s.x[16:], rtol=1e-12, atol=1e-12)
+        # smooth: the samples' frame-to-frame change is that of the data, not white noise around state means
+        vel = np.mean(np.diff(s.x, axis=1) ** 2) / np.mean([np.mean(np.diff(x, axis=0) ** 2) for x in seqs])
+        assert 0.2 < vel < 5, vel
+        path = tmp_path / f"{model.kind}.npz"
+        model.save(path)
+        back = type(model).load(path)
+        assert back.config.deltas == 2 and back.emission_dim == 3
+        obs = np.ones((80, 3), bool)
+        obs[10:40, 1] = False
+        np.testing.assert_array_equal(back.reconstruct(seqs[0], obs), model.reconstruct(seqs[0], obs))
+        assert np.isfinite(model.score(seqs).per_frame_log_likelihood)
