@@ -23,7 +23,7 @@ from posehmm import registry
 SRC = Path(posehmm.__file__).parent
 
 LAYERS = [
-    {"__init__", "_version", "errors", "_validate", "_files", "_progress", "_random", "_deprecation", "runtime",
+    {"__init__", "_version", "errors", "_validate", "_files", "_npz", "_progress", "_random", "_deprecation", "runtime",
      "configs", "registry"},
     {"params", "transform"},
     {"hmm", "gradients"},

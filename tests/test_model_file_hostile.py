@@ -571,3 +571,362 @@ def test_a_baseline_config_asking_for_a_huge_network_allocates_nothing(tmp_path)
     with pytest.raises(ModelFileError, match="the config implies"):
         load(bad)
     assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) * 1024 < 200e6
+
+
+# --------------------------------------------------------------------------- the zip directory
+
+
+def many_entries(path, n: int, *, zip64: bool, count: int | None = None, cd_size: int | None = None) -> None:
+    """A zip whose central directory lists ``n`` minimal entries (all naming one empty member), in
+    milliseconds; the end record claims ``count`` entries (default ``n``) and ``cd_size`` bytes, in
+    a ZIP64 record when ``zip64``."""
+    name = b"a.npy"
+    local = struct.pack("<4s5H3I2H", b"PK\x03\x04", 20, 0, 0, 0, 0x21, 0, 0, 0, len(name), 0) + name
+    entry = struct.pack("<4s6H3I5H2I", b"PK\x01\x02", 20, 20, 0, 0, 0, 0x21, 0, 0, 0, len(name), 0, 0, 0, 0, 0,
+                        0) + name
+    central = entry * n
+    count = n if count is None else count
+    size = len(central) if cd_size is None else cd_size
+    tail = b""
+    if zip64:
+        tail = struct.pack("<4sQ2H2L4Q", b"PK\x06\x06", 44, 45, 45, 0, 0, count, count, size, len(local))
+        tail += struct.pack("<4sLQL", b"PK\x06\x07", 0, len(local) + len(central), 1)
+        end = struct.pack("<4s4H2IH", b"PK\x05\x06", 0, 0, 0xFFFF, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, 0)
+    else:
+        end = struct.pack("<4s4H2IH", b"PK\x05\x06", 0, 0, min(count, 0xFFFF), min(count, 0xFFFF), size, len(local), 0)
+    with open(path, "wb") as f:
+        f.write(local + central + tail + end)
+
+
+def test_a_directory_of_a_million_entries_is_refused_before_zipfile_parses_it(tmp_path):
+    """The review's probe: a 51 MB zip listing 1 000 000 entries took 10 s and 648 MB in
+    ``zipfile.ZipFile`` before the entry cap saw it; the end record is now read first."""
+    import time
+
+    from posehmm.models.io import MAX_MEMBERS
+
+    path = tmp_path / "many.npz"
+    many_entries(path, 1_000_000, zip64=True)
+    t = time.perf_counter()
+    msg = refused(path, f"model file refused .*lists 1000000 entries; a model file holds at most {MAX_MEMBERS}")
+    assert time.perf_counter() - t < 1.0, msg
+    # the end record lies (5 entries): walking the entries' fixed headers stops at the cap
+    for zip64 in (True, False):
+        many_entries(path, 1_000_000, zip64=zip64, count=5)
+        t = time.perf_counter()
+        refused(path, f"model file refused .*lists more than {MAX_MEMBERS} entries")
+        assert time.perf_counter() - t < 1.0
+
+
+@pytest.mark.parametrize("cd_size, match", [(1 << 40, "corrupt or truncated .*zip directory declares 1099511627776 "
+                                                      "bytes; the file holds"),
+                                            (2 ** 64 - 1, "corrupt or truncated .*zip directory declares")])
+def test_a_directory_size_larger_than_the_file_is_refused_unread(tmp_path, cd_size, match):
+    many_entries(tmp_path / "d.npz", 3, zip64=True, cd_size=cd_size)
+    refused(tmp_path / "d.npz", match)
+
+
+def test_a_directory_over_its_cap_is_refused(files):
+    from posehmm._npz import ArchiveError, NpzArchive, read_directory_end
+
+    with open(files["hmm"], "rb") as f:
+        end = read_directory_end(f, files["hmm"].stat().st_size)
+        assert end.entries == 5 and not end.zip64 and end.start + end.size == files["hmm"].stat().st_size - 22
+        with pytest.raises(ArchiveError, match="model file refused .*zip directory declares \\d+ bytes, over the 64 "):
+            NpzArchive(f, max_inflated_bytes=0, max_members=10, max_directory_bytes=64)
+        with pytest.raises(ArchiveError, match="lists 5 entries; a checkpoint holds at most 4") as info:
+            NpzArchive(f, max_inflated_bytes=0, max_members=4, noun="checkpoint")
+    assert info.value.category == "refused" and info.value.describe("checkpoint").startswith("checkpoint refused (the")
+
+
+def test_zip64_records_and_archive_comments_are_read_as_zipfile_reads_them(files, tmp_path):
+    """A valid model file whose end record defers to a ZIP64 record, or is followed by a comment, loads."""
+    data = files["hmm"].read_bytes()
+    end = data[-22:]
+    _, _, _, _, n, size, offset, _ = struct.unpack("<4s4H2IH", end)
+    z64 = struct.pack("<4sQ2H2L4Q", b"PK\x06\x06", 44, 45, 45, 0, 0, n, n, size, offset)
+    loc = struct.pack("<4sLQL", b"PK\x06\x07", 0, len(data) - 22, 1)
+    new_end = struct.pack("<4s4H2IH", b"PK\x05\x06", 0, 0, 0xFFFF, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, 0)
+    (tmp_path / "z64.npz").write_bytes(data[:-22] + z64 + loc + new_end)
+    assert len(zipfile.ZipFile(tmp_path / "z64.npz").infolist()) == n
+    assert load(tmp_path / "z64.npz").kind == "hmm"
+    commented = data[:-2] + struct.pack("<H", 300) + b"c" * 300
+    (tmp_path / "c.npz").write_bytes(commented)
+    assert zipfile.ZipFile(tmp_path / "c.npz").comment == b"c" * 300
+    assert load(tmp_path / "c.npz").kind == "hmm"
+
+
+# --------------------------------------------------------------------------- the HHMM-A resume checkpoint
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """``(path, template, meta)``: a valid checkpoint of a tiny configuration (no training)."""
+    import jax.numpy as jnp
+
+    from posehmm.learn import adversarial as adv
+    from posehmm.learn.adversarial import checkpoint as C
+    from posehmm.learn.adversarial.state import HISTORY_FIELDS
+    from posehmm.learn.generator import to_unconstrained
+
+    hyper = HHMMHyper(jnp.array([0.5, 0.5]), jnp.full((Q, D), -0.25), jnp.array([[3.0, 1.0], [1.0, 3.0]]),
+                      jnp.arange(Q * D, dtype=jnp.float64).reshape(Q, D) / 3, jnp.full((Q, D), -1.0))
+    gen = to_unconstrained(hyper)
+    cfg = adv.AdversarialConfig(discriminator="hmm", discriminator_states=2, em_iters=1, epochs=3, batch_size=2)
+    template = C.template_state(cfg, gen, D, 2)
+    meta = {"format": C.CHECKPOINT_FORMAT, "version": C.CHECKPOINT_VERSION, "config": cfg.resume_key(), "seed": 0,
+            "data": "0" * 64, "dtype": "float64", "num_states": Q, "emission_dim": D}
+    history = {k: [0.5, 0.25] for k in HISTORY_FIELDS}
+    history["spectrum_generated"] = [np.zeros(4), np.ones(4)]
+    path = tmp_path_factory.mktemp("ckpt") / C.CHECKPOINT_NAME
+    C.save_checkpoint(path, template, history, {**meta, "epoch": 2}, gen)
+    return path, template, meta
+
+
+def _ckpt_refused(path, template, meta, match: str):
+    """``load_checkpoint`` (and ``checkpoint_meta``) refuse ``path`` with one line naming it, in bounded memory."""
+    from posehmm.learn.adversarial.checkpoint import checkpoint_meta, load_checkpoint
+
+    with bounded_memory(), pytest.raises(ModelFileError, match=match) as info:
+        load_checkpoint(path, template, meta)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: ") and "\n" not in msg and len(msg) < 400 + len(str(path))
+    with bounded_memory():
+        checkpoint_meta(path)
+    return msg
+
+
+def test_a_valid_checkpoint_round_trips(checkpoint):
+    import jax
+
+    from posehmm.learn.adversarial.checkpoint import checkpoint_meta, load_checkpoint
+
+    path, template, meta = checkpoint
+    assert checkpoint_meta(path) == {**meta, "epoch": 2}
+    with bounded_memory():
+        state, history, epochs, start = load_checkpoint(path, template, meta)
+    assert epochs == 2 and history["d_loss"] == [0.5, 0.25] and len(history["spectrum_generated"]) == 2
+    for a, b in zip(jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(template)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), strict=True)
+    for a, b in zip(start, template.generator):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), strict=True)
+
+
+@pytest.mark.parametrize("member, descr, shape, match", [
+    ("meta", "<U", None, "adversarial checkpoint refused .*'meta' declares 400(\\.0)? MiB, over the 1 MiB"),
+    ("leaf_0000", "<f8", None, "'leaf_0000' has shape \\(402653184,\\), expected \\(2,\\)"),
+    ("leaf_0000", "|V", "own", "corrupt or truncated adversarial checkpoint .*'leaf_0000' has dtype \\|V"),
+    ("history_d_loss", "<f8", None, "history_d_loss has shape \\(402653184,\\).*2 epochs imply"),
+    ("start_prior_means", "<f8", None, "'start_prior_means' has shape \\(402653184,\\), expected \\(2, 3\\)"),
+])
+def test_a_checkpoint_bomb_is_refused_before_decompression(checkpoint, tmp_path, member, descr, shape, match):
+    """The review's probe: a few-MB checkpoint holding 3 GiB of zeros in one member made the
+    resume's ``np.load`` take 4.6 GB; every member is now checked from its header first."""
+    path, template, meta = checkpoint
+    mib = 3 << 10
+    if member == "meta":                                # NumPy's dtypes stop at 2 GiB an item
+        mib = 400
+        header = npy_header((), f"<U{(mib << 20) // 4}")
+    elif shape == "own":             # the template's shape, padded out by a huge dtype itemsize
+        header = npy_header((2,), f"|V{(mib << 20) // 2}")
+    else:
+        header = npy_header(((mib << 20) // 8,), descr)
+    entries = [(n, 0, b, zlib.crc32(b), len(b)) for n, b in members(path).items() if n != f"{member}.npy"]
+    bomb = tmp_path / "adversarial_checkpoint.npz"
+    raw_zip(bomb, entries + [(f"{member}.npy", 8, deflated_zeros(header, mib), 0, len(header) + (mib << 20))])
+    assert bomb.stat().st_size < 4 << 20
+    _ckpt_refused(bomb, template, meta, match)
+
+
+def test_a_checkpoint_with_a_wrong_leaf_is_refused_before_any_data_is_decompressed(checkpoint, tmp_path, monkeypatch):
+    from posehmm import _npz
+
+    path, template, meta = checkpoint
+    entries = members(path)
+    entries["leaf_0007.npy"] = npy(np.zeros((5, 5)))             # leaf 7 of the template is (2, 3)
+    entries["leaf_0001.npy"] = npy(np.zeros((2, 3), np.float32))  # and leaf 1 has the wrong dtype
+    write_zip(tmp_path / "c.npz", entries)
+    reads, read_data = [], _npz._read_data
+
+    def spy(raw, key, header):
+        reads.append(key)
+        return read_data(raw, key, header)
+
+    monkeypatch.setattr(_npz, "_read_data", spy)
+    msg = _ckpt_refused(tmp_path / "c.npz", template, meta, "'leaf_0001' has dtype float32, expected float64")
+    assert set(reads) == {"meta"} and "allow_pickle" not in msg         # only the (capped) meta record was read
+    reads.clear()
+    entries["leaf_0001.npy"] = members(path)["leaf_0001.npy"]
+    write_zip(tmp_path / "c.npz", entries)
+    _ckpt_refused(tmp_path / "c.npz", template, meta, "'leaf_0007' has shape \\(5, 5\\), expected \\(2, 3\\)")
+    assert set(reads) == {"meta"}
+
+
+@pytest.mark.parametrize("edit, match", [
+    ("drop:leaf_0003", "checkpoint array 3 is missing"),
+    ("add:leaf_9999", None),
+    ("drop:history_g_loss", "checkpoint lacks history_g_loss"),
+    ("drop:meta", "checkpoint has no readable metadata"),
+    ("pickle:extra", "holds Python objects"),
+    ("meta:[[[", "checkpoint has no readable metadata"),
+    ("meta:deep", "checkpoint has no readable metadata"),
+    ("meta:epoch", "epoch must be an integer >= 0, got 'two'"),
+    ("meta:version", "not a posehmm.adversarial-checkpoint v2 file"),
+    ("text", "corrupt or truncated adversarial checkpoint \\(.*not a zip|not a posehmm adversarial checkpoint"),
+    ("truncate", "corrupt or truncated adversarial checkpoint|cannot read the adversarial checkpoint"),
+    ("many", "adversarial checkpoint refused .*lists 1000000 entries"),
+])
+def test_damaged_checkpoints_give_one_model_file_error(checkpoint, tmp_path, edit, match):
+    path, template, meta = checkpoint
+    entries = members(path)
+    out = tmp_path / "adversarial_checkpoint.npz"
+    what, _, arg = edit.partition(":")
+    if what == "drop":
+        del entries[f"{arg}.npy"]
+    elif what == "add":
+        n = len([k for k in entries if k.startswith("leaf_")])
+        entries[f"leaf_{n:04d}.npy"] = npy(np.zeros(2))
+        match = "more arrays than this configuration expects"
+    elif what == "pickle":
+        entries["extra.npy"] = npy(np.array([None], dtype=object), allow_pickle=True)
+    elif what == "meta":
+        saved = {**meta, "epoch": 2}
+        text = {"[[[": "[[[", "deep": "[" * 100_000 + "]" * 100_000,
+                "epoch": json.dumps({**saved, "epoch": "two"}),
+                "version": json.dumps({**saved, "version": 99})}[arg]
+        entries["meta.npy"] = npy(np.array(text))
+    if what == "text":
+        out.write_bytes(b"hello")
+    elif what == "truncate":
+        out.write_bytes(path.read_bytes()[:-100])
+    elif what == "many":
+        many_entries(out, 1_000_000, zip64=True)
+    else:
+        write_zip(out, entries)
+    _ckpt_refused(out, template, meta, match)
+
+
+def test_checkpoint_meta_refuses_values_a_resume_would_size_arrays_from(checkpoint, tmp_path):
+    from posehmm.learn.adversarial.checkpoint import checkpoint_meta
+
+    path, _, meta = checkpoint
+    for edit in ({"num_states": 10 ** 12}, {"num_states": True}, {"dtype": "object"}, {"dtype": ["float64"]},
+                 {"dtype": "<U3"}, {"format": "other"}):
+        entries = members(path)
+        entries["meta.npy"] = npy(np.array(json.dumps({**meta, "epoch": 2, **edit})))
+        write_zip(tmp_path / "m.npz", entries)
+        assert checkpoint_meta(tmp_path / "m.npz") is None, edit
+    assert checkpoint_meta(tmp_path / "missing.npz") is None
+
+
+def test_a_resumed_cli_fit_reports_a_checkpoint_bomb_as_one_line(tmp_path, capsys, monkeypatch):
+    """The review's command: ``posehmm fit demo --method hhmm-a --resume`` over a bomb checkpoint."""
+    from posehmm.cli.main import main
+
+    mib = 3 << 10
+    header = npy_header(((mib << 20) // 8,))
+    folder = tmp_path / "a.npz.checkpoint"
+    folder.mkdir()
+    raw_zip(folder / "adversarial_checkpoint.npz", [("leaf_0000.npy", 8, deflated_zeros(header, mib), 0,
+                                                    len(header) + (mib << 20))])
+    monkeypatch.chdir(tmp_path)
+    from posehmm.learn.adversarial import loop
+
+    monkeypatch.setattr(loop, "_init_from_hhmm_m", lambda x, m, q, seed, dtype: loop._placeholder_hyper(q, x.shape[2],
+                                                                                                        dtype))
+    with bounded_memory():
+        rc = main(["fit", "demo", "--method", "hhmm-a", "--states", "3", "--epochs", "2", "--resume", "--quiet",
+                   "--out", "a.npz"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: ") and "adversarial_checkpoint.npz" in err[0]
+    assert "checkpoint has no readable metadata" in err[0]
+
+
+# --------------------------------------------------------------------------- TSBN's bound
+
+
+def _tsbn(h: int = 2, d: int = D, num_bound_samples: int = 64):
+    from posehmm.baselines import TSBN
+    from posehmm.configs.baselines import TSBNConfig
+
+    rng = np.random.default_rng(1)
+    shapes = {"W1": (h, h), "W3": (d, h), "b": (h,), "W2": (h, d), "W4": (d, d), "c": (d,), "log_var": (d,),
+              "U1": (h, h), "U2": (d, h), "U3": (d, h), "d": (h,)}
+    arrays = {f"param_{k}": 0.3 * rng.normal(size=s) for k, s in shapes.items()}
+    arrays["frame_mean"] = np.zeros(d)
+    config = {"method": "tsbn", "class": "TSBN", "state": {},
+              "params": TSBNConfig(num_hidden=h, num_bound_samples=num_bound_samples).to_dict()}
+    return TSBN.from_arrays(arrays, config)
+
+
+def test_a_tsbn_file_asking_for_100000_bound_samples_is_refused_at_load(tmp_path):
+    """The review's file: the in-bounds ``num_bound_samples=100000`` made ``posehmm score`` ask JAX
+    for 9.2 GB; the cap is now MAX_BOUND_SAMPLES (and the bound is drawn in blocks below it)."""
+    from posehmm.configs.baselines import MAX_BOUND_SAMPLES
+
+    good, bad = tmp_path / "t.npz", tmp_path / "t_bad.npz"
+    _tsbn().save(good)
+    meta = json.loads(metadata_text(good))
+    meta["config"]["params"]["num_bound_samples"] = 100_000
+    _with_metadata(good, bad, json.dumps(meta))
+    refused(bad, f"num_bound_samples must be an int in \\[1, {MAX_BOUND_SAMPLES}\\]")
+    meta["config"]["params"]["num_bound_samples"] = MAX_BOUND_SAMPLES
+    _with_metadata(good, bad, json.dumps(meta))
+    assert load(bad).num_bound_samples == MAX_BOUND_SAMPLES
+
+
+def _tsbn_batch():
+    import jax
+    import jax.numpy as jnp
+
+    m = _tsbn()
+    rng = np.random.default_rng(2)
+    seqs = [rng.normal(size=(7, D)), rng.normal(size=(4, D))]
+    x = jnp.asarray(np.stack([seqs[0], np.pad(seqs[1], ((0, 3), (0, 0)))]))
+    mask = jnp.arange(7)[None] < jnp.array([[7], [4]])
+    return m, seqs, x, mask, jax.random.PRNGKey(m.seed + 1)
+
+
+def test_tsbn_bound_up_to_one_block_is_the_one_block_draw_of_before():
+    import jax
+    import jax.numpy as jnp
+
+    from posehmm.baselines import tsbn as T
+    from posehmm.errors import InvalidValueError
+
+    m, seqs, x, mask, key = _tsbn_batch()
+    u = jax.random.uniform(key, (2, T.BOUND_CHUNK, 7, 2), jnp.float64)      # the default: 64 paths
+    np.testing.assert_array_equal(m.score(seqs).log_likelihood, np.asarray(T._iw_bound(m.params, x, mask, u)))
+    with pytest.raises(InvalidValueError, match="num_samples must be an int >= 1"):
+        m.score(seqs, num_samples=-3)
+
+
+def test_tsbn_bound_past_one_block_sums_blocks_drawn_from_fold_in():
+    """``K = 2 * 64 + 5`` paths: blocks ``uniform(fold_in(key, c), (N, 64, T, H))``, the last cut to 5."""
+    import jax
+    import jax.numpy as jnp
+    from jax.scipy.special import logsumexp
+
+    from posehmm.baselines import tsbn as T
+
+    m, seqs, x, mask, key = _tsbn_batch()
+    c = T.BOUND_CHUNK
+    blocks = [jax.random.uniform(jax.random.fold_in(key, i), (2, c, 7, 2), jnp.float64) for i in range(3)]
+    blocks[2] = blocks[2][:, :5]
+    # _iw_bound of a block is its log-mean weight: log-sum = that + log(size)
+    sums = np.stack([np.asarray(T._iw_bound(m.params, x, mask, u)) + np.log(u.shape[1]) for u in blocks], axis=1)
+    expected = np.asarray(logsumexp(sums, axis=1)) - np.log(2 * c + 5)
+    np.testing.assert_allclose(m.score(seqs, num_samples=2 * c + 5).log_likelihood, expected, rtol=1e-12)
+
+
+def test_tsbn_bound_with_many_samples_stays_in_bounded_memory():
+    """1024 paths of H = 64 units over 2 x 100 frames: drawn in one block (as before) they hold
+    2 x 1024 x 100 x 64 float64 uniforms (105 MB) and the process peaked 310 MB higher; drawn 64
+    at a time the peak stays small."""
+    m = _tsbn(h=64, num_bound_samples=1024)
+    rng = np.random.default_rng(3)
+    seqs = [rng.normal(size=(100, D)) for _ in range(2)]
+    m.score(seqs, num_samples=2 * 64 + 1)     # compiles what 1024 runs (the count is traced); not the bound's memory
+    with bounded_memory():
+        s = m.score(seqs)
+    assert np.all(np.isfinite(s.log_likelihood))

@@ -19,7 +19,13 @@ paths, and each path's learning signal is centred on the mean of the other ``K -
 ``reconstruct`` fills hidden entries by a fixed point: mean-field recognition probabilities, then
 the generative mean of each frame, repeated. ``score`` reports the importance-weighted lower bound
 :math:`\\log \\frac1K\\sum_k p(v, h_k)/q(h_k\\mid v)` (Burda et al. 2016). It is a **bound** on the
-log-likelihood, not the log-likelihood itself (:attr:`TSBN.likelihood_is_bound`).
+log-likelihood, not the log-likelihood itself (:attr:`TSBN.likelihood_is_bound`). Up to
+:data:`BOUND_CHUNK` paths are drawn in one block, ``uniform(key, (N, K, T, H))``; more are drawn
+:data:`BOUND_CHUNK` at a time (block ``c`` from ``fold_in(key, c)``) and summed by a running
+log-sum-exp, so the memory of ``score`` is that of :data:`BOUND_CHUNK` paths whatever ``K`` is. (On
+the demo data -- ``N = 8`` sequences of ``T = 120`` frames, ``H = 100``, float64 -- one block costs
+about 1.9 MB a path: 1024 paths peaked at 2 GB and 100 000 would need about 190 GB; drawn in blocks,
+1024 or 4096 paths peak at about 220 MB.)
 """
 
 from __future__ import annotations
@@ -40,10 +46,12 @@ from ..configs.baselines import TSBNConfig
 from ..registry import register_kind
 from .common import Baseline, as_key, check_sample_args, check_sequences, float_dtype, timer
 
-__all__ = ["TSBN", "TSBNParams", "init_params", "log_weights", "exact_bound", "exact_log_likelihood"]
+__all__ = ["TSBN", "TSBNParams", "init_params", "log_weights", "exact_bound", "exact_log_likelihood", "BOUND_CHUNK"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 _MIN_LOG_VAR = math.log(1e-4)                    # variance floor of the visible units (z-units squared)
+BOUND_CHUNK = 64
+"""Most importance-weighted paths :meth:`TSBN.score` draws at once (the default ``num_bound_samples``)."""
 
 
 class TSBNParams(NamedTuple):
@@ -196,6 +204,25 @@ def _iw_bound(params, x, mask, uniforms):
     return jax.vmap(one)(x, mask, uniforms)
 
 
+@partial(jax.jit, static_argnames=("chunk",))
+def _iw_bound_chunked(params, x, mask, key, num_samples, *, chunk: int):
+    """:func:`_iw_bound` with ``num_samples`` paths per sequence drawn ``chunk`` at a time (block ``c``:
+    ``uniform(fold_in(key, c), (N, chunk, T, H))``, paths past ``num_samples`` in the last block left
+    out) and combined by a running log-sum-exp: memory of ``chunk`` paths, whatever ``num_samples``."""
+    n, t, h = x.shape[0], x.shape[1], params.b.shape[0]
+
+    def body(c, acc):
+        u = jax.random.uniform(jax.random.fold_in(key, c), (n, chunk, t, h), x.dtype)
+        lp, lq = jax.vmap(lambda xn, mn, un: log_weights(params, xn, mn, un))(x, mask, u)     # (N, chunk)
+        valid = c * chunk + jnp.arange(chunk, dtype=num_samples.dtype) < num_samples
+        w = jnp.where(valid[None, :], lp - lq, -jnp.inf)
+        return jnp.logaddexp(acc, jax.scipy.special.logsumexp(w, axis=1))
+
+    num_chunks = (num_samples + (chunk - 1)) // chunk
+    acc = jax.lax.fori_loop(jnp.zeros_like(num_chunks), num_chunks, body, jnp.full((n,), -jnp.inf, x.dtype))
+    return acc - jnp.log(num_samples.astype(x.dtype))
+
+
 @partial(jax.jit, static_argnames=("num_iters",))
 def _reconstruct(params, x, observed, fill, *, num_iters: int):
     """Fixed point: mean-field recognition probabilities given the filled frames, then each frame's
@@ -251,7 +278,8 @@ class TSBN(Baseline):
         clip: global gradient-norm clipping.
         init_scale: standard deviation of the initial weights.
         num_meanfield: fixed-point iterations of :meth:`reconstruct`.
-        num_bound_samples: paths of the importance-weighted bound in :meth:`score`.
+        num_bound_samples: paths of the importance-weighted bound in :meth:`score` (drawn
+            :data:`BOUND_CHUNK` at a time: memory does not grow with it, run time does).
         seed: seed of initialisation, minibatch order and path sampling.
     """
 
@@ -347,19 +375,30 @@ class TSBN(Baseline):
         """Importance-weighted lower bound on each sequence's log-likelihood (:class:`~posehmm.models.base.Score`,
         per frame and total), with ``num_samples`` paths (default ``num_bound_samples``) drawn under
         ``key`` (default: from the model's seed). A **bound**: compare it with exact log-likelihoods
-        only as such. ``adapt`` is accepted for the common interface and ignored (nothing is adapted)."""
+        only as such. ``adapt`` is accepted for the common interface and ignored (nothing is adapted).
+
+        Up to :data:`BOUND_CHUNK` paths are drawn in one block (``uniform(key, (N, K, T, H))``);
+        more are drawn :data:`BOUND_CHUNK` at a time, block ``c`` from ``fold_in(key, c)``, so memory
+        stays that of :data:`BOUND_CHUNK` paths and run time grows linearly with ``num_samples``."""
         del adapt
         from ..models.base import make_score
 
         self._require_fitted("score")
         seqs = check_sequences(sequences, min_frames=1, emission_dim=self.emission_dim)
-        k = int(num_samples or self.num_bound_samples)
+        k = num_samples or self.num_bound_samples                 # None or 0 (the CLI's "no --mc"): the default
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k < 2 ** 31 - BOUND_CHUNK:
+            raise InvalidValueError(f"TSBN score: num_samples must be an int >= 1 (and below 2**31), got {k!r}")
+        k = int(k)
         dtype = self.params.c.dtype
         x, mask = pad_batch(seqs, dtype=np.dtype(dtype))
+        x, mask = jnp.asarray(x), jnp.asarray(mask)
         key = as_key(self.seed + 1 if key is None else key)
-        u = jax.random.uniform(key, (x.shape[0], k, x.shape[1], self.num_hidden), dtype)
-        ll = np.asarray(_iw_bound(self.params, jnp.asarray(x), jnp.asarray(mask), u), np.float64)
-        return make_score(ll, [s.shape[0] for s in seqs])
+        if k <= BOUND_CHUNK:
+            u = jax.random.uniform(key, (x.shape[0], k, x.shape[1], self.num_hidden), dtype)
+            ll = _iw_bound(self.params, x, mask, u)
+        else:
+            ll = _iw_bound_chunked(self.params, x, mask, key, jnp.asarray(k, jnp.int32), chunk=BOUND_CHUNK)
+        return make_score(np.asarray(ll, np.float64), [s.shape[0] for s in seqs])
 
     def _reconstruct_one(self, x, obs) -> np.ndarray:
         dtype = self.params.c.dtype

@@ -8,10 +8,16 @@ from dataclasses import asdict, dataclass
 from .fields import check, option
 from .hmm import MAX_SEED
 
-__all__ = ["CRBMConfig", "ERDConfig", "GPDMConfig", "TSBNConfig"]
+__all__ = ["CRBMConfig", "ERDConfig", "GPDMConfig", "TSBNConfig", "MAX_BOUND_SAMPLES"]
 
 _UNITS = 100_000       # hidden units, layer widths, windows: generous, but bounded
 _STEPS = 10_000_000    # epochs / optimiser steps
+MAX_BOUND_SAMPLES = 4096
+"""Most paths of TSBN's importance-weighted bound (``num_bound_samples``). ``score`` draws them 64
+at a time (peak about 220 MB on the demo data, 8 x 120 frames, H = 100, float64, whatever the count),
+so the cap bounds run time, which is linear in the paths: 15 to 35 s for 4096 on the demo data on
+two CPU cores, 3 to 8 ms a path (the old in-bounds 100 000 would take 5 to 13 min there, and drawn in
+one block it asked for 9 GB and more); the bound gains little past a few hundred paths."""
 
 
 class _Config:
@@ -97,5 +103,7 @@ class TSBNConfig(_Config):
     clip: float = option(10.0, low=0.0, low_open=True)
     init_scale: float = option(0.01, low=0.0, low_open=True)
     num_meanfield: int = option(20, low=1, high=10_000)
-    num_bound_samples: int = option(64, low=1, high=_UNITS)
+    num_bound_samples: int = option(64, low=1, high=MAX_BOUND_SAMPLES,
+                                    why="score draws the bound's paths 64 at a time: its memory stays flat but its "
+                                        "run time grows with them")
     seed: int = option(0, low=0, high=MAX_SEED)

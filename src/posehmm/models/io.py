@@ -18,7 +18,7 @@ same directory, then ``os.replace``); members are stored uncompressed (``np.save
 array is numeric (bool/int/uint/float) and little-endian.
 
 Model files are untrusted input. :func:`read_model_file` opens the zip itself
-(:class:`~posehmm.models._npz.NpzArchive`, never ``np.load`` over everything, never unpickling)
+(:class:`~posehmm._npz.NpzArchive`, never ``np.load`` over everything, never unpickling)
 and reads within these caps, checking each member's ``.npy`` header *before* decompressing it
 (every member's header is parsed first, at most 10 kB each, and a member holding Python objects
 refuses the file):
@@ -72,7 +72,7 @@ from .._files import atomic_write
 from .._version import __version__
 from ..configs.hmm import MAX_STATES
 from ..errors import InvalidValueError, ModelFileError, PosehmmError
-from ._npz import NUMERIC_KINDS, ArchiveError, NpzArchive
+from .._npz import NUMERIC_KINDS, ArchiveError, NpzArchive
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "HYPER_ARRAYS", "HMM_ARRAYS", "MAX_METADATA_BYTES", "MAX_JSON_DEPTH",
            "MAX_EMISSION_DIM", "MAX_INFLATED_BYTES", "MAX_MEMBERS", "save", "load", "write_model_file",
