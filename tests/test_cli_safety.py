@@ -18,22 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from posehmm.cli.main import main
-
-CLI = [sys.executable, "-m", "posehmm.cli.main"]
-
-
-def run(capsys, *args):
-    capsys.readouterr()
-    rc = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    return lines[0]
+from cli_helpers import CLI, one_error_line, run
 
 
 def _mocap_copy(tmp_path) -> list[Path]:

@@ -10,7 +10,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from posehmm.hmm import trajectory as tr
 from posehmm.models import HHMM, GaussianHMM
 from posehmm.models import dynamic
 from posehmm.params import HMMParams

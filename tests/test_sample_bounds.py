@@ -12,25 +12,13 @@ import pytest
 
 from posehmm.cli import sample as sample_cli
 from posehmm.cli._npz_writer import NpzStreamWriter
-from posehmm.cli.main import main
+
 from posehmm.configs.hmm import MAX_SEED
+from cli_helpers import one_error_line, run
 
 
 T = 4
 """Frames of the small requests below: one length, so the compiled samplers are shared."""
-
-
-def run(capsys, *argv):
-    capsys.readouterr()
-    rc = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    return lines[0]
 
 
 # ------------------------------------------------------------------------------ refused before JAX
