@@ -287,13 +287,14 @@ def test_npz_writer_writes_a_2_0_header_when_1_0_cannot_hold_it(tmp_path):
 def test_a_long_sequence_stays_small_in_memory(tiny, tmp_path):
     """``--num 1 --frames 100000`` (the --frames cap) with AMC output: the file is written a block
     at a time (measured: 29 s and 1.1 GB max RSS on 2 cores; the one-string writer took 4.4 GB)."""
-    import resource
-
-    code = "import sys; from posehmm.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    # The child reports its own peak (RUSAGE_CHILDREN would be the largest of every subprocess this
+    # worker has run, other tests' included).
+    code = ("import resource, sys\nfrom posehmm.cli.main import main\nrc = main(sys.argv[1:])\n"
+            "print('peak_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\nsys.exit(rc)")
     r = subprocess.run([sys.executable, "-c", code, "sample", "--model", str(tiny["hmm"][0]), "--num", "1",
                         "--frames", "100000", "--out", "gen", "--quiet"], cwd=tmp_path, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    peak_mb = int(r.stderr.strip().splitlines()[-1].split()[1]) / 1024
     assert peak_mb < 2500, peak_mb
     assert (tmp_path / "gen" / "sample_000.amc").stat().st_size > 100e6

@@ -32,6 +32,7 @@ from ..registry import register_kind
 from ..hmm.inference import log_likelihood
 from ..transform import SequenceTransform
 from . import dynamic
+from .trajectory_scale import fit_trajectory_scale, scaled_log_sigma
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -60,6 +61,8 @@ class GaussianHMM(MotionModel):
         self.dtype = dtype
         self.kind = "hmm"
         self.params: HMMParams | None = None
+        self.trajectory_scale: np.ndarray | None = None
+        """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -95,6 +98,11 @@ class GaussianHMM(MotionModel):
     def is_fitted(self) -> bool:
         return self.params is not None
 
+    def _scale(self) -> np.ndarray:
+        """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
+        s = self.trajectory_scale
+        return np.ones(self.emission_dim) if s is None else np.asarray(s)
+
     def _require_fitted(self):
         if self.params is None:
             raise InvalidValueError("this GaussianHMM is not fitted yet; call fit() or load() first")
@@ -114,6 +122,7 @@ class GaussianHMM(MotionModel):
         seqs = check_sequences(sequences)
         if self.config.centre:
             seqs = [self.transform.forward(s)[0] for s in seqs]
+        statics = seqs
         if self.config.deltas:
             seqs = dynamic.training_features(seqs, self.config.deltas)
             if any(s.shape[0] == 0 for s in seqs):
@@ -133,6 +142,10 @@ class GaussianHMM(MotionModel):
                                       callback=cb)
             trace, conv = info.log_likelihoods, info.converged
         self.params = params
+        self.trajectory_scale = None
+        if self.config.deltas:
+            self.trajectory_scale = fit_trajectory_scale(params.initial_probs, params.transition_matrix, params.means,
+                                                         params.log_sigma, statics, self.config.deltas)
         self.info = FitInfo("hmm", trace, len(trace), conv, time.perf_counter() - start, None)
         return self
 
@@ -196,7 +209,8 @@ class GaussianHMM(MotionModel):
         first = 0 if sequences is None else sequences.indices(n)[0]
         k = states.shape[0]
         x = dynamic.sample_trajectories(jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
-                                        jnp.broadcast_to(self.params.means, (k,) + mu.shape), self.params.log_sigma,
+                                        jnp.broadcast_to(self.params.means, (k,) + mu.shape),
+                                        scaled_log_sigma(self.params.log_sigma, self._scale(), self.config.deltas),
                                         first, order=self.config.deltas, num_timesteps=t)
         return Samples(np.asarray(x), states, SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(),
                                                              np.broadcast_to(mu, (k,) + mu.shape).copy()))
@@ -222,18 +236,23 @@ class GaussianHMM(MotionModel):
         from .io import HMM_ARRAYS
 
         arrays = {name: np.asarray(getattr(self.params, name)) for name in HMM_ARRAYS}
+        if self.config.deltas:
+            arrays["trajectory_scale"] = self._scale()
         return arrays, {"num_states": self.params.num_states, "emission_dim": self.params.emission_dim,
                         "config": self.config.to_dict(), "seed": self.config.seed}
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "GaussianHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
-        from .io import HMM_ARRAYS, file_config, file_fit_info, require_arrays
+        from .io import HMM_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_scale_of
 
         q, d, config = file_config(path, meta, HMMConfig)
         require_arrays(path, arrays, HMM_ARRAYS, q, d)
         params = HMMParams(*(jnp.asarray(arrays[name]) for name in HMM_ARRAYS))
-        return cls.from_params(params, info=file_fit_info(meta), **config)
+        scale = trajectory_scale_of(path, arrays, config)
+        model = cls.from_params(params, info=file_fit_info(meta), **config)
+        model.trajectory_scale = scale
+        return model
 
     def __repr__(self) -> str:
         return f"GaussianHMM(num_states={self.num_states}, {'fitted' if self.is_fitted else 'unfitted'})"

@@ -37,6 +37,7 @@ from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mea
 from ..registry import register_kind
 from ..transform import SequenceTransform
 from . import dynamic
+from .trajectory_scale import fit_trajectory_scale, scaled_log_sigma
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -92,6 +93,8 @@ class HHMM(MotionModel):
         self.hyper: HHMMHyper | None = None
         self.tied_means = None
         self.train_theta: SequenceParams | None = None
+        self.trajectory_scale: np.ndarray | None = None
+        """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -172,8 +175,10 @@ class HHMM(MotionModel):
         """
         if self.config.centre:
             sequences = [self.transform.forward(s)[0] for s in check_sequences(sequences)]
+        statics = sequences
         if self.config.deltas:
-            sequences = dynamic.training_features(check_sequences(sequences), self.config.deltas)
+            statics = check_sequences(sequences)
+            sequences = dynamic.training_features(statics, self.config.deltas)
             if any(s.shape[0] == 0 for s in sequences):
                 raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
@@ -181,11 +186,21 @@ class HHMM(MotionModel):
         self.hyper = hyper
         self.train_theta = theta
         self.tied_means = theta.means[0] if self.config.tie_means else None
+        self.trajectory_scale = None
+        if self.config.deltas:
+            self.trajectory_scale = fit_trajectory_scale(hyper.initial_probs, jnp.asarray(theta.transition_matrix),
+                                                         jnp.asarray(theta.means), hyper.log_sigma, statics,
+                                                         self.config.deltas)
         self.kind = "hhmm-m"
         self.info = FitInfo("hhmm-m", info.objective, info.num_iterations, info.converged, info.seconds, info)
         return self
 
     # -- using a fitted model ----------------------------------------------------------------------
+
+    def _scale(self) -> np.ndarray:
+        """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
+        s = self.trajectory_scale
+        return np.ones(self.emission_dim) if s is None else np.asarray(s)
 
     @property
     def transform(self) -> SequenceTransform:
@@ -296,7 +311,8 @@ class HHMM(MotionModel):
             first = 0 if sequences is None else sequences.indices(num_sequences)[0]
             x = np.asarray(dynamic.sample_trajectories(
                 jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
-                jnp.asarray(theta.means, self._dtype()), self.hyper.log_sigma, first, order=self.config.deltas,
+                jnp.asarray(theta.means, self._dtype()),
+                scaled_log_sigma(self.hyper.log_sigma, self._scale(), self.config.deltas), first, order=self.config.deltas,
                 num_timesteps=num_timesteps))
         return Samples(x, states, theta)
 
@@ -334,21 +350,26 @@ class HHMM(MotionModel):
         arrays = {name: np.asarray(getattr(self.hyper, name)) for name in HYPER_ARRAYS}
         if self.tied_means is not None:
             arrays["tied_means"] = np.asarray(self.tied_means)
+        if self.config.deltas:
+            arrays["trajectory_scale"] = self._scale()
         return arrays, {"num_states": self.hyper.num_states, "emission_dim": self.hyper.emission_dim,
                         "config": self.config.to_dict(), "seed": self.config.seed}
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "HHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
-        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays
+        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_scale_of
 
         q, d, config = file_config(path, meta, EBConfig)
         tied = "tied_means" in arrays
         config["tie_means"] = tied
         require_arrays(path, arrays, HYPER_ARRAYS + (("tied_means",) if tied else ()), q, d)
         hyper = HHMMHyper(*(jnp.asarray(arrays[name]) for name in HYPER_ARRAYS))
-        return cls.from_hyper(hyper, kind=meta.get("kind"), tied_means=arrays.get("tied_means"),
-                              info=file_fit_info(meta), **config)
+        scale = trajectory_scale_of(path, arrays, config)
+        model = cls.from_hyper(hyper, kind=meta.get("kind"), tied_means=arrays.get("tied_means"),
+                               info=file_fit_info(meta), **config)
+        model.trajectory_scale = scale
+        return model
 
     def __repr__(self) -> str:
         state = "fitted" if self.is_fitted else "unfitted"

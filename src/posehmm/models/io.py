@@ -93,8 +93,8 @@ MAX_INFLATED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
 """Most entries a model file's zip directory may list."""
 _META_KEY = "__metadata__"
-_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means",), "hhmm-a": HYPER_ARRAYS + ("tied_means",),
-                "hmm": HMM_ARRAYS}
+_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means", "trajectory_scale"),
+                "hhmm-a": HYPER_ARRAYS + ("tied_means", "trajectory_scale"), "hmm": HMM_ARRAYS + ("trajectory_scale",)}
 
 
 def _json_default(obj):
@@ -275,6 +275,32 @@ def require_arrays(path, arrays: dict, names, q: int, d: int) -> None:
             raise ModelFileError(f"{path}: array {name!r} has shape {a.shape}, expected {shapes[name]}")
         if a.dtype.kind != "f" or not np.all(np.isfinite(a)):
             raise ModelFileError(f"{path}: array {name!r} must be finite floating point")
+
+
+def trajectory_scale_of(path, arrays: dict, config) -> np.ndarray | None:
+    """The optional ``trajectory_scale`` ``(D,)`` of a model with dynamic features (None without
+    deltas; ones for a file written before it existed), checked: finite, within
+    :data:`~posehmm.models.trajectory_scale.SCALE_RANGE`, one per static channel."""
+    from .trajectory_scale import SCALE_RANGE
+
+    deltas = int(config.get("deltas", 0) or 0)
+    a = arrays.get("trajectory_scale")
+    if not deltas:
+        if a is not None:
+            raise ModelFileError(f"{path}: array 'trajectory_scale' is only for models with deltas")
+        return None
+    k = deltas + 1
+    d = arrays["log_sigma"].shape[1]
+    if d % k:
+        raise ModelFileError(f"{path}: {d} features are not a multiple of the {k} windows of deltas={deltas}")
+    if a is None:
+        return np.ones(d // k)
+    if a.shape != (d // k,):
+        raise ModelFileError(f"{path}: array 'trajectory_scale' has shape {a.shape}, expected {(d // k,)}")
+    if a.dtype.kind != "f" or not np.all((a >= SCALE_RANGE[0]) & (a <= SCALE_RANGE[1])):
+        raise ModelFileError(f"{path}: array 'trajectory_scale' must be floating point in "
+                             f"[{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}]")
+    return np.asarray(a, np.float64)
 
 
 def file_config(path, meta: dict, config_class) -> tuple[int, int, dict]:

@@ -1,0 +1,88 @@
+"""The trajectory covariance scale of a model with dynamic features, by maximum likelihood.
+
+An HMM trained on ``o = W c`` frame by frame is, as a model of the static trajectory ``c`` along a
+state path, the Gaussian ``N(c; c_bar, A^{-1})`` with ``A = W^T Sigma^{-1} W`` (:mod:`posehmm.hmm.trajectory`).
+Its per-feature variances are those of the features, but the product of the static and dynamic
+Gaussians is much narrower than either: samples drawn from ``A^{-1}`` are too smooth (measured on
+CMU walking: 0.45x the velocity energy of real walking). The trajectory HMM (Zen, Tokuda & Kitamura
+2007) fixes this by training the variances under the trajectory likelihood; here that is done for one
+scale per channel: ``c ~ N(c_bar, lambda_d A^{-1})``. Along each training sequence's Viterbi path,
+the maximum-likelihood ``lambda_d`` is closed form:
+
+    lambda_d = sum_n r_nd^T A_nd r_nd / sum_n T_n,    r_nd = c_nd - c_bar_nd,
+
+and ``r^T A r = sum_j sum_t p_j[t] (W_j r)_t^2`` (``p_j`` the path's precisions of window ``j``).
+Scaling every window's variance of channel ``d`` by ``lambda_d`` leaves ``c_bar`` unchanged and
+multiplies the covariance by ``lambda_d``, so samples use ``log_sigma + log(lambda_d) / 2`` on all
+of channel ``d``'s features (:func:`scaled_log_sigma`); imputations (the mean) are unchanged.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..hmm import trajectory as tr
+from . import dynamic
+
+__all__ = ["fit_trajectory_scale", "scaled_log_sigma", "SCALE_RANGE"]
+
+SCALE_RANGE = (1e-3, 1e3)
+"""Bounds of every ``lambda_d`` (as fitted, and as accepted from a model file)."""
+
+
+@partial(jax.jit, static_argnames="order")
+def _quadratic_forms(initial_probs, transition, means, log_sigma, x, lengths, *, order: int):
+    """``(N, D)`` ``r^T A r`` of every channel of every sequence along its Viterbi path, ``x (N, T, D)``
+    padded statics, per-sequence ``transition (N, Q, Q)`` and ``means (N, Q, K D)``."""
+    from ..hmm.emissions import emission_log_likelihoods
+    from ..hmm.kernels import viterbi_kernel
+    from ..params import HMMParams
+
+    windows = dynamic.windows_of(order)
+    t_max = x.shape[1]
+    inside = jnp.arange(t_max)[None, :] < lengths[:, None]
+    f, fo = dynamic.features_with_mask(x, jnp.broadcast_to(inside[..., None], x.shape), lengths, order)
+
+    def one(a, mu, xn, fn, fon, m, length):
+        params = HMMParams(initial_probs, a, mu, log_sigma)
+        ll = emission_log_likelihoods(params, fn, fon)
+        path, _ = viterbi_kernel(jnp.log(a), jnp.log(initial_probs), ll, m)
+        path = jnp.where(m, path, 0)
+        c_bar = dynamic.path_trajectory(jax.random.PRNGKey(0), path, mu, log_sigma, length, order, noise=False)
+        r = jnp.where(m[:, None], xn - c_bar, 0.0)                                  # (T, D)
+        wr, valid = dynamic.features_with_mask(r[None], jnp.broadcast_to(m[:, None], r.shape)[None],
+                                               length[None], order)
+        prec = jnp.where(valid[0], jnp.exp(-2.0 * log_sigma)[path], 0.0)                         # (T, K D)
+        q = jnp.sum(prec * wr[0] ** 2, axis=0)                                       # (K D,)
+        return q.reshape(len(windows), -1).sum(axis=0)                               # (D,)
+
+    return jax.vmap(one)(transition, means, x, f, fo, inside, lengths)
+
+
+def fit_trajectory_scale(initial_probs, transition, means, log_sigma, sequences, order: int) -> np.ndarray:
+    """``(D,)`` maximum-likelihood ``lambda_d`` on static training ``sequences`` (list of ``(T_n, D)``,
+    in the model's coordinates) under ``initial_probs (Q,)``, ``log_sigma (Q, K D)`` and the
+    transitions and means of each sequence (``(N, Q, Q)``, ``(N, Q, K D)``, or unbatched to share),
+    clipped to :data:`SCALE_RANGE`."""
+    from ..hmm.batch import prepare_batch
+
+    dtype = jnp.result_type(means)
+    x, mask, lengths = prepare_batch(sequences, dtype)
+    lengths = jnp.asarray(lengths)
+    n = x.shape[0]
+    transition = jnp.broadcast_to(transition, (n,) + transition.shape[-2:])
+    means = jnp.broadcast_to(means, (n,) + means.shape[-2:])
+    q = np.asarray(_quadratic_forms(initial_probs, transition, means, log_sigma, x, lengths, order=order))
+    lam = q.sum(axis=0) / float(np.sum(np.asarray(lengths)))
+    return np.clip(lam, *SCALE_RANGE).astype(np.float64)
+
+
+def scaled_log_sigma(log_sigma, scale, order: int):
+    """``log_sigma (Q, K D)`` with ``log(scale_d) / 2`` added to every window's column of channel ``d``."""
+    k = dynamic.num_windows(order)
+    add = 0.5 * jnp.log(jnp.tile(jnp.asarray(scale, jnp.result_type(log_sigma)), k))
+    return log_sigma + add[None, :]
