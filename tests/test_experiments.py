@@ -128,6 +128,9 @@ def test_reproduce_tiny_run_tables_match_json(data_root, tmp_path):
     assert "0.4291" in md  # the paper's HMM running PCC beside ours
     assert res["actions"]["running"]["num_test"] >= 2
     assert "mocap.cs.cmu.edu" in md
+    rec = saved["actions"]["running"]["table"]["hmm+recommended"]       # the recommended model beside the paper's
+    assert f"{rec['pcc'][0]:.4f}" in md and "HMM (deltas 2, standardising)" in md
+    assert {r["method"] for r in saved["actions"]["running"]["runs"]} == {"hmm", "hmm+recommended"}
 
 
 @pytest.fixture(scope="module")
@@ -268,12 +271,13 @@ def test_loso_runs_and_reports_same_and_cross_subject(data_root):
     res = run_loso(data_root, cfg)
     assert [f["held_out"] for f in res["folds"]] == ["02", "09", "35"]
     summary = res["summary"]["running"]
-    assert set(summary) == {"hmm", "hmm+centre", "hmm+standardise"}
+    assert set(summary) == {"hmm", "hmm+centre", "hmm+standardise", "hmm+recommended"}
     for variant in summary.values():
         cross = variant["cross_subject"]["mean"]
         assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
     text = loso_tables(res)
     assert "| HMM + centring | cross-subject |" in text and "| HMM + standardising | same-subject |" in text
+    assert "| HMM (deltas 2, standardising) | cross-subject |" in text
     # mean ± std over seeds of each seed's fold mean, recomputed from the runs
     seeds = res["seed_summary"]["running"]["hmm+standardise"]
     runs = [r for r in res["runs"] if r["method"] == "hmm+standardise"]

@@ -14,7 +14,8 @@ import pytest
 from posehmm.errors import ModelFileError
 from posehmm.hmm import trajectory as tr
 from posehmm.models import GaussianHMM, HHMM, dynamic, load, save
-from posehmm.models.trajectory_scale import fit_trajectory_scale, scaled_log_sigma
+from posehmm.models.trajectory_scale import (GV_FACTOR_RANGE, fit_trajectory_scale, global_variance_postfilter,
+                                            scaled_log_sigma, training_global_variance)
 
 
 def _problem(seed=0, q=2, d=2, deltas=2, lengths=(6, 5)):
@@ -119,11 +120,16 @@ def test_models_fit_store_and_use_the_scale(cls, tmp_path):
     save(m, tmp_path / "m.npz")
     back = load(tmp_path / "m.npz")
     np.testing.assert_array_equal(back.trajectory_scale, m.trajectory_scale)
+    np.testing.assert_array_equal(back.trajectory_gv, training_global_variance(
+        [m.transform.forward(x)[0] for x in data] if m.config.centre else data))
     np.testing.assert_array_equal(back.sample(1, 2, 30).x, m.sample(1, 2, 30).x)
+    raw = cls(num_states=3, deltas=2, max_iter=5, seed=0, global_variance=False,
+              **({"map_em_iters": 3} if cls is HHMM else {})).fit(data).sample(1, 2, 30).x
+    np.testing.assert_allclose(global_variance_postfilter(raw, m.trajectory_gv), m.sample(1, 2, 30).x, atol=1e-10)
     m.trajectory_scale = np.ones(3)
     assert not np.allclose(back.sample(1, 2, 30).x, m.sample(1, 2, 30).x)
     frame_wise = cls(num_states=3, max_iter=2, **({"map_em_iters": 2} if cls is HHMM else {})).fit(data)
-    assert frame_wise.trajectory_scale is None
+    assert frame_wise.trajectory_scale is None and frame_wise.trajectory_gv is None
 
 
 def test_a_file_with_a_bad_scale_is_refused(tmp_path):
@@ -133,8 +139,31 @@ def test_a_file_with_a_bad_scale_is_refused(tmp_path):
     save(m, tmp_path / "m.npz")
     with np.load(tmp_path / "m.npz") as z:
         members = {k: z[k] for k in z.files}
-    for bad in (np.full(3, 1e9), np.full(3, np.nan), np.ones(4)):
-        members["trajectory_scale"] = bad
-        np.savez(tmp_path / "bad.npz", **members)
-        with pytest.raises(ModelFileError, match="trajectory_scale"):
+    for name, bad in (("trajectory_scale", np.full(3, 1e9)), ("trajectory_scale", np.full(3, np.nan)),
+                      ("trajectory_scale", np.ones(4)), ("trajectory_gv", np.full(3, -1.0)),
+                      ("trajectory_gv", np.full(3, np.inf))):
+        np.savez(tmp_path / "bad.npz", **{**members, name: bad})
+        with pytest.raises(ModelFileError, match=name):
             load(tmp_path / "bad.npz")
+    frame_wise = GaussianHMM(num_states=2, max_iter=1).fit(_smooth_data(n=3))
+    save(frame_wise, tmp_path / "f.npz")
+    with np.load(tmp_path / "f.npz") as z:
+        np.savez(tmp_path / "bad.npz", **{k: z[k] for k in z.files}, trajectory_gv=np.ones(3))
+    with pytest.raises(ModelFileError, match="only for models with deltas"):
+        load(tmp_path / "bad.npz")
+
+
+def test_the_postfilter_sets_each_channel_variance_about_its_mean():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 50, 3)) * np.array([0.5, 1.0, 2.0]) + np.array([1.0, -2.0, 0.0])
+    gv = np.array([1.0, 1.0, 1.0])
+    y = global_variance_postfilter(x, gv)
+    np.testing.assert_allclose(y.mean(axis=1), x.mean(axis=1), atol=1e-12)
+    np.testing.assert_allclose(y.var(axis=1), np.ones((4, 3)), rtol=1e-10)
+    far = global_variance_postfilter(x, np.array([1e4, 1.0, 1e-6]))          # factors clipped
+    factor = (far - far.mean(axis=1, keepdims=True)) / (x - x.mean(axis=1, keepdims=True))
+    np.testing.assert_allclose(factor[:, :, 0], GV_FACTOR_RANGE[1])
+    np.testing.assert_allclose(factor[:, :, 2], GV_FACTOR_RANGE[0])
+    flat = np.ones((2, 5, 3))
+    np.testing.assert_array_equal(global_variance_postfilter(flat, gv), flat)
+    np.testing.assert_array_equal(global_variance_postfilter(x[:, :1], gv), x[:, :1])

@@ -22,7 +22,7 @@ Examples:
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import InvalidValueError
 
@@ -51,6 +51,9 @@ class KindInfo:
         starts_from: the kind whose fitted model a fit of this one starts from (``fit(..., init=model)``;
             HHMM-A starts from HHMM-M), or None.
         description: one line for ``--help``.
+        recommended: the constructor options ``posehmm fit`` (and ``demo``) use unless ``--paper``:
+            what works best on people absent from training (measured in ``benchmarks/``; the
+            classes' own defaults are the paper's model).
     """
 
     name: str
@@ -63,6 +66,7 @@ class KindInfo:
     checkpoints: bool = False
     starts_from: str | None = None
     description: str = ""
+    recommended: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
     def uses_states(self) -> bool:
@@ -77,10 +81,10 @@ _CLASSES: dict[str, type] = {}
 
 def declare(name: str, target: str, *, label: str | None = None, aliases=(), size: str = "num_states",
             dtype: str = "float64", configs=(), checkpoints: bool = False, starts_from: str | None = None,
-            description: str = "") -> KindInfo:
+            description: str = "", recommended: dict | None = None) -> KindInfo:
     """Add (or replace) a kind in the table; ``target`` and each of ``configs`` are ``"module:Class"``."""
     entry = KindInfo(name, target, label or name, tuple(aliases), str(size), str(dtype), tuple(configs),
-                     bool(checkpoints), starts_from, description)
+                     bool(checkpoints), starts_from, description, dict(recommended or {}))
     _KINDS[name] = entry
     for alias in entry.aliases:
         _ALIASES[alias] = name
@@ -178,10 +182,16 @@ _HMM_CONFIG = "posehmm.configs.hmm:HMMConfig"
 _EB_CONFIG = "posehmm.configs.hmm:EBConfig"
 _ADV_CONFIG = "posehmm.configs.adversarial:AdversarialConfig"
 
+RECOMMENDED = {"deltas": 2, "centre": True, "scale_floor": 1.0}
+"""The HMM family's recommended options: dynamic features with maximum-likelihood trajectories and the
+per-sequence standardisation (benchmarks/README.md: leave-one-subject-out walking, HHMM-M, Q = 10,
+3 seeds: cross-subject PCC 0.712 -> 0.767, RMSE 4.31 -> 3.58 degrees; docs/cross_subject.md)."""
+
 declare("hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="HMM", configs=(_HMM_CONFIG,),
-        description="plain Gaussian HMM by Baum-Welch")
+        description="plain Gaussian HMM by Baum-Welch", recommended=RECOMMENDED)
 declare("hhmm-m", "posehmm.models.hhmm:HHMM", label="HHMM-M", aliases=("ml",), configs=(_EB_CONFIG,),
-        description="hierarchical HMM by maximum likelihood (Algorithm 1: MAP-EM + empirical Bayes)")
+        description="hierarchical HMM by maximum likelihood (Algorithm 1: MAP-EM + empirical Bayes)",
+        recommended=RECOMMENDED)
 declare("hhmm-a", "posehmm.models.hhmm:AdversarialHHMM", label="HHMM-A", aliases=("adversarial",),
         configs=(_EB_CONFIG, _ADV_CONFIG), checkpoints=True, starts_from="hhmm-m",
         description="hierarchical HMM learned adversarially, started from HHMM-M")

@@ -82,11 +82,12 @@ def _limits(low, high, low_open: bool) -> str:
 
 def bounded_type(bounds):
     """argparse ``type`` (and ``choices``) for a config field's :class:`~posehmm.configs.fields.Bounds`:
-    ``{"type": ...}`` or ``{"choices": ...}`` or ``{"action": "store_true"}``, messages in the
+    ``{"type": ...}`` or ``{"choices": ...}`` or ``{"action": BooleanOptionalAction}`` (``--x`` and
+    ``--no-x``; None when neither is given), messages in the
     dialect of the types above (``"must be >= 1"``)."""
     kind = bounds.kind
     if kind == "bool":
-        return {"action": "store_true"}
+        return {"action": argparse.BooleanOptionalAction}
     if kind == "str":
         return {"choices": bounds.choices} if bounds.choices else {"type": str}
     if kind == "strs":

@@ -17,6 +17,9 @@ def register(sub) -> None:
                    help="frames per sampled sequence, 2 to 10000 (default 60)")
     p.add_argument("--out", default="posehmm-demo.gif", help="animation file (.gif, .mp4 or .png; default "
                                                              "posehmm-demo.gif)")
+    p.add_argument("--paper", action="store_true",
+                   help="fit both models exactly as the paper states them (frame-wise, no per-sequence transform) "
+                        "instead of the settings 'posehmm fit' uses by default (see 'posehmm fit --help')")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
     p.add_argument("--view", metavar="PAGE.html", default=None,
                    help="also write an interactive viewer (posehmm view) of three HHMM samples beside a held-out "
@@ -44,6 +47,7 @@ def run(args) -> int:
 
     from ..data.preprocess import Pipeline
     from ..datasets import demo_dataset
+    from .. import registry
     from ..models import HHMM, GaussianHMM
 
     motions = demo_dataset(subjects=(1, 2, 3, 4), trials=2, seed=args.seed)
@@ -54,8 +58,14 @@ def run(args) -> int:
     xs_train, xs_test = pipeline.transform_many(train), pipeline.transform_many(test)
     print(f"posehmm demo: synthetic walking, {len(xs_train)} training clips (subjects 1-3), {len(xs_test)} held-out "
           f"(subject 4); {pipeline.dim} channels at {pipeline.frame_rate:g} fps, Q={args.states}, seed={args.seed}")
-    hhmm = HHMM(num_states=args.states, seed=args.seed).fit(xs_train, progress=not args.quiet)
-    hmm = GaussianHMM(num_states=args.states, seed=args.seed).fit(xs_train, progress=not args.quiet)
+    def options(kind: str) -> dict:
+        return {} if args.paper else registry.info(kind).recommended
+
+    hhmm = HHMM(num_states=args.states, seed=args.seed, **options("hhmm-m")).fit(xs_train, progress=not args.quiet)
+    hmm = GaussianHMM(num_states=args.states, seed=args.seed, **options("hmm")).fit(xs_train, progress=not args.quiet)
+    if not args.paper:
+        print("settings: " + ", ".join(f"{k}={v}" for k, v in options("hhmm-m").items())
+              + " (--paper: the paper's frame-wise model)")
     rows = [("HHMM-M (theta adapted)", hhmm, hhmm.score(xs_train), hhmm.score(xs_test)),
             ("HHMM-M (prior mean)", hhmm, hhmm.score(xs_train, adapt=False), hhmm.score(xs_test, adapt=False)),
             ("plain HMM", hmm, hmm.score(xs_train), hmm.score(xs_test))]

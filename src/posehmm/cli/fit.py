@@ -83,6 +83,15 @@ def register(sub) -> None:
             spec["metavar"] = fl.metavar
         f.add_argument(name, dest=dest, default=None, help=f"{', '.join(kinds)}: {fl.help}", **spec)
     checkpointing = [k for k in registry.kinds() if registry.info(k).checkpoints]
+    recommended = {k: registry.info(k).recommended for k in registry.kinds() if registry.info(k).recommended}
+    shown = "; ".join(f"{', '.join(k for k, v in recommended.items() if v == opts)}: "
+                      + " ".join(_flag_text(n, v) for n, v in opts.items())
+                      for opts in {repr(v): v for v in recommended.values()}.values())
+    f.add_argument("--paper", action="store_true",
+                   help="the model exactly as the paper states it: frame-wise emissions and Algorithm 1 with no "
+                        "per-sequence transform (--deltas 0, no --centre). Without it, every kind starts from the "
+                        f"settings that work best on people absent from training ({shown}); any flag given "
+                        "overrides either")
     f.add_argument("--resume", action="store_true",
                    help=f"{', '.join(checkpointing)}: continue from the checkpoint MODEL.checkpoint/ (written every "
                         "epoch; kept when a run is interrupted) and replace MODEL")
@@ -117,6 +126,12 @@ def register(sub) -> None:
     f.set_defaults(func=run_fit, x64=True)
 
 
+def _flag_text(name: str, value) -> str:
+    """``--deltas 2`` / ``--centre`` for a recommended option (its flag and value)."""
+    flag = "--" + name.replace("_", "-")
+    return flag if value is True else f"--no-{flag[2:]}" if value is False else f"{flag} {value:g}"
+
+
 def _kind_options(args, kind: str, out: Path) -> dict:
     """Constructor arguments of the kind beyond its size and ``seed``, from the flags its configs
     declare (:func:`kind_flags`); a flag of another kind is an error naming the kinds that take it."""
@@ -133,8 +148,6 @@ def _kind_options(args, kind: str, out: Path) -> dict:
         f = _field(kind, entry.size)
         options[entry.size] = args.size if f is None else fields.coerce(f"--size (the {entry.size} of {kind})",
                                                                         args.size, fields.bounds(f))
-    if args.scale_floor is not None and not args.centre:
-        raise InvalidValueError("--scale-floor: only with --centre")
     refused: dict[str, list[str]] = {}
     for name, (dest, _, _, kinds) in kind_flags().items():
         value = getattr(args, dest)
@@ -151,6 +164,13 @@ def _kind_options(args, kind: str, out: Path) -> dict:
     if refused:
         where, names = next(iter(refused.items()))
         raise InvalidValueError(f"{', '.join(names)}: only for {where}, not {kind}")
+    given = dict(options)
+    options = {**({} if args.paper else entry.recommended), **options}
+    if not options.get("centre"):
+        if given.get("scale_floor") is not None:
+            raise InvalidValueError("--scale-floor: only with the per-sequence transform (--centre; --no-centre "
+                                    "and --paper turn it off)")
+        options.pop("scale_floor", None)
     if entry.checkpoints:
         options.update(resume=args.resume, checkpoint_dir=str(out.with_name(out.name + ".checkpoint")))
     return options

@@ -18,15 +18,27 @@ MAX_SEED = 2 ** 63 - 1
 
 CENTRE_HELP = ("centre every sequence on its observed mean before fitting, scoring and imputing (the mean is "
                "added back to imputations; samples stay in the centred coordinates): carries a model over to "
-               "subjects it was not trained on (docs/cross_subject.md). Default off: Algorithm 1 as the paper "
-               "states it")
+               "subjects it was not trained on (docs/cross_subject.md). Off in Algorithm 1 as the paper states it; "
+               "'posehmm fit' turns it on for hmm and hhmm-m unless --paper (--no-centre turns it off)")
 SCALE_FLOOR_HELP = ("with --centre, also divide each channel by max(its observed std, S) per sequence (z-units; 1 is "
                     "a good start)")
 
 
 DELTAS_HELP = ("dynamic features: the states also model each channel's delta (1) and delta-delta (2), HTS's "
                "regression windows, and imputations and samples are the maximum-likelihood smooth trajectories "
-               "(Tokuda et al. 2000) instead of state means; 0 is frame-wise, the paper's model")
+               "(Tokuda et al. 2000) instead of state means; 0 is frame-wise, the paper's model ('posehmm fit' "
+               "uses 2 for hmm and hhmm-m unless --paper)")
+
+
+GLOBAL_VARIANCE_HELP = ("with --deltas: scale each sampled channel about its mean so that its variance over the "
+                        "sequence is the training sequences' mean variance (the global-variance postfilter of "
+                        "HMM-based speech synthesis; trajectories alone are too smooth); --no-global-variance "
+                        "samples the trajectory model as it is")
+
+
+def global_variance_option():
+    """The ``global_variance`` field: the samples' global-variance postfilter (with deltas)."""
+    return option(True, flag="--global-variance", help=GLOBAL_VARIANCE_HELP)
 
 
 def deltas_option():
@@ -60,6 +72,7 @@ class HMMConfig:
     centre: bool = centre_option()
     scale_floor: float = scale_floor_option()
     deltas: int = deltas_option()
+    global_variance: bool = global_variance_option()
 
     def __post_init__(self):
         check(self)
@@ -111,6 +124,8 @@ class EBConfig:
             each channel's delta, 2 also its delta-delta; the model's emissions are then
             ``(deltas + 1) D`` features and imputations and samples are maximum-likelihood
             trajectories.
+        global_variance: with deltas, samples pass the global-variance postfilter
+            (:mod:`posehmm.models.trajectory_scale`).
     """
 
     num_states: int = option(10, low=1, high=MAX_STATES)
@@ -132,6 +147,7 @@ class EBConfig:
     centre: bool = centre_option()
     scale_floor: float = scale_floor_option()
     deltas: int = deltas_option()
+    global_variance: bool = global_variance_option()
 
     def __post_init__(self):
         check(self)

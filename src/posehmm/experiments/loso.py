@@ -89,9 +89,15 @@ class LosoConfig:
     model_options: dict = field(default_factory=dict)
     """Extra constructor options per method, e.g. ``{"hhmm-m": {"deltas": 2}}`` (a ``deltas`` option
     shows in the method's name as ``+d2``)."""
+    recommended: tuple[str, ...] = ("hmm", "hhmm-m")
+    """Methods that also run with their recommended options (what ``posehmm fit`` uses without
+    ``--paper``; :attr:`~posehmm.registry.KindInfo.recommended`), as ``"<method>+recommended"``."""
 
     def validate(self) -> None:
         self.methods = tuple(registry.canonical(m) for m in self.methods)
+        self.recommended = tuple(registry.canonical(m) for m in self.recommended)
+        if any(not registry.info(m).recommended for m in self.recommended):
+            raise InvalidValueError(f"recommended: some of {list(self.recommended)} have no recommended options")
         bad = [t for t in self.transforms if t not in TRANSFORMS]
         if bad or not self.transforms:
             raise InvalidValueError(f"transforms must be some of {', '.join(TRANSFORMS)}, got {list(self.transforms)}")
@@ -159,17 +165,22 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                 f"cross-subject {', '.join(fold.cross_subject)} ({len(tests['cross_subject'])})")
             variants = [(m, t) for m in cfg.methods for t in cfg.transforms
                         if t == "none" or registry.takes(m, "centre")]
+            variants += [(m, "recommended") for m in cfg.recommended if m in cfg.methods]
             for method, transform in variants:
                 for seed in cfg.seeds:
                     t0 = time.perf_counter()
                     options = kind_options(method, adversarial_epochs=cfg.adversarial_epochs,
                                            adversarial_options=cfg.adversarial_options)
                     options.update(cfg.model_options.get(method, {}))
-                    model = fit_method(method, cfg.num_states, train, seed, options=options,
-                                       centre=transform != "none",
-                                       scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
+                    if transform == "recommended":
+                        options.update(registry.info(method).recommended)
+                        model = fit_method(method, cfg.num_states, train, seed, options=options)
+                    else:
+                        model = fit_method(method, cfg.num_states, train, seed, options=options,
+                                           centre=transform != "none",
+                                           scale_floor=cfg.scale_floor if transform == "standardise" else 0.0)
                     name = method if transform == "none" else f"{method}+{transform}"
-                    if options.get("deltas"):
+                    if options.get("deltas") and transform != "recommended":
                         name += f"+d{options['deltas']}"
                     rec = {"action": action, "held_out": fold.held_out, "method": name, "seed": seed,
                            "fit_seconds": time.perf_counter() - t0, "parts": {}}

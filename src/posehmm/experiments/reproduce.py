@@ -33,7 +33,8 @@ from ..errors import InvalidValueError
 from ..runtime import require_x64
 from .figures import FIGURE_FORMATS, animate_samples, fig1
 from .protocol import evaluate_likelihood, evaluate_reconstruction, evaluate_synthesis, json_safe, reconstruct_hidden
-from .tables import HIDE_PARTS, PAPER, baseline_kinds, build_tables, label, mean_std, write_outputs
+from .tables import (HIDE_PARTS, PAPER, RECOMMENDED_SUFFIX, baseline_kinds, build_tables, kind_of, label, mean_std,
+                     method_keys, write_outputs)
 
 __all__ = ["SPLITS", "PAPER", "ReproduceConfig", "reproduce", "fit_method"]
 
@@ -73,6 +74,10 @@ class ReproduceConfig:
     seeds: tuple[int, ...] = (0, 1, 2)
     methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a", "crbm", "erd", "gpdm", "tsbn")
     sweep_methods: tuple[str, ...] = ("hmm", "hhmm-m", "hhmm-a")
+    recommended: tuple[str, ...] = ("hmm", "hhmm-m")
+    """Kinds of ``methods`` that also run with their recommended options (what ``posehmm fit`` uses
+    without ``--paper``; :attr:`~posehmm.registry.KindInfo.recommended`), at the table's Q, as rows
+    ``"<kind>+recommended"`` beside the paper's model."""
     actions: tuple[str, ...] | None = None
     window: int = 60
     train_stride: int = 10
@@ -90,6 +95,10 @@ class ReproduceConfig:
         """Reject bad settings before any data is read or any model is fitted."""
         # one vocabulary: aliases (ml, adversarial) become the canonical kinds; unknown names raise
         self.methods = tuple(registry.canonical(m) for m in self.methods)
+        self.recommended = tuple(registry.canonical(m) for m in self.recommended)
+        bad = [m for m in self.recommended if not registry.info(m).recommended]
+        if bad:
+            raise InvalidValueError(f"recommended: {', '.join(bad)} has no recommended options")
         self.sweep_methods = tuple(registry.canonical(m) for m in self.sweep_methods)
         if not self.methods:
             raise InvalidValueError("no methods to run")
@@ -304,8 +313,9 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
     act["ssim_training"] = float(ssim_training(reference))
     q_values = sorted(set(cfg.states) | {table_q})
     animated = next((m for m in ANIMATION_PREFERENCE if m in cfg.methods), cfg.methods[-1])
-    for method in cfg.methods:
-        is_baseline = method in baseline_kinds()
+    for method in method_keys(asdict(cfg)):
+        kind = kind_of(method)
+        is_baseline = kind in baseline_kinds()
         qs = q_values if method in cfg.sweep_methods and not is_baseline else [table_q]
         table_seeds = cfg.seeds[:cfg.baseline_seeds] if is_baseline else cfg.seeds
         for q in qs:
@@ -313,13 +323,15 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
             # no Q, run the first baseline_seeds seeds).
             for seed in (table_seeds if q == table_q else cfg.seeds[:1]):
                 t0 = time.perf_counter()
-                init, start = None, registry.info(method).starts_from
+                init, start = None, registry.info(kind).starts_from
                 if start is not None:
                     prev = [r for r in act["runs"] if r["method"] == start and r["states"] == q and r["seed"] == seed]
                     init = prev[0].get("_model") if prev else None
-                model = fit_method(method, q, train, seed, init_model=init,
-                                   options=kind_options(method, baseline_options=cfg.baseline_options,
-                                                        adversarial_epochs=cfg.adversarial_epochs))
+                options = kind_options(kind, baseline_options=cfg.baseline_options,
+                                       adversarial_epochs=cfg.adversarial_epochs)
+                if method.endswith(RECOMMENDED_SUFFIX):
+                    options.update(registry.info(kind).recommended)
+                model = fit_method(kind, q, train, seed, init_model=init, options=options)
                 fit_s = time.perf_counter() - t0
                 rec = _strip(_recon(model, test, groups, subsets))
                 subs = rec.pop("subsets", {})
@@ -431,7 +443,7 @@ def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
 
 def _summarise(act: dict, cfg: ReproduceConfig) -> None:
     """Mean ± std over seeds at the table Q, and sweep curves (mean over seeds) per method."""
-    for method in cfg.methods:
+    for method in method_keys(asdict(cfg)):
         runs = [r for r in act["runs"] if r["method"] == method]
         table = [r for r in runs if r["states"] == cfg.table_states]
         if not table:

@@ -14,7 +14,7 @@ import numpy as np
 from .. import registry
 from .protocol import json_safe
 
-__all__ = ["PAPER", "PAPER_ORDER", "HIDE_PARTS", "label", "baseline_kinds", "mean_std", "build_tables", "markdown",
+__all__ = ["PAPER", "PAPER_ORDER", "HIDE_PARTS", "RECOMMENDED_SUFFIX", "method_keys", "kind_of", "label", "baseline_kinds", "mean_std", "build_tables", "markdown",
            "write_outputs", "atomic_bytes"]
 
 # Supplement Tables 1 and 3 (CMU), verbatim.
@@ -35,9 +35,34 @@ PAPER_LABELS = {"tsbn": "TSBN", "training": "Training"}
 HIDE_PARTS = ("left_leg", "right_arm")
 
 
+RECOMMENDED_SUFFIX = "+recommended"
+"""A run of a kind with its recommended options (:attr:`~posehmm.registry.KindInfo.recommended`):
+``"hhmm-m+recommended"``, beside the paper's ``"hhmm-m"``."""
+
+
+def method_keys(config: dict) -> list[str]:
+    """The runs of a ``reproduce`` configuration (``config["methods"]``, ``config["recommended"]``) in
+    table order: each kind, followed by ``kind + RECOMMENDED_SUFFIX`` when it also runs recommended."""
+    rec = set(config.get("recommended") or ())
+    return [k for m in config["methods"] for k in ((m, m + RECOMMENDED_SUFFIX) if m in rec else (m,))]
+
+
+def kind_of(method: str) -> str:
+    """The model kind of a run key (``"hhmm-m+recommended"`` -> ``"hhmm-m"``)."""
+    return method.removesuffix(RECOMMENDED_SUFFIX)
+
+
 def label(method: str) -> str:
-    """The table label of a model kind (the registry's), of a paper-only row, or of a kind with
-    per-sequence centring (``"hhmm-m+centre"``)."""
+    """The table label of a model kind (the registry's), of a paper-only row, of a kind with
+    per-sequence centring (``"hhmm-m+centre"``), or of a kind run with its recommended options."""
+    if method.endswith(RECOMMENDED_SUFFIX):
+        opts = registry.info(kind_of(method)).recommended
+        return label(kind_of(method)) + " (" + ", ".join(
+            "standardising" if k == "scale_floor" else f"deltas {v}" if k == "deltas" else k
+            for k, v in opts.items() if k != "centre") + ")"
+    base, _, last = method.rpartition("+")
+    if base and last[:1] == "d" and last[1:].isdigit():
+        return label(base) + f" + deltas {last[1:]}"
     if method.endswith("+centre"):
         return label(method[: -len("+centre")]) + " + centring"
     if method.endswith("+standardise"):
@@ -85,7 +110,7 @@ def build_tables(results: dict) -> dict[str, list[list[str]]]:
     methods that did not run."""
     tables: dict[str, list[list[str]]] = {}
     actions = list(results["actions"])
-    methods = list(results["config"]["methods"])
+    methods = method_keys(results["config"])
 
     def ours(metric, a, m, key):
         res = results["actions"][a]["table"]

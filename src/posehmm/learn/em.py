@@ -147,7 +147,7 @@ def fit_em(params: HMMParams, x, mask, *, num_iters: int = 100, tol: float = 1e-
 
     Returns:
         ``(params, EMInfo)``. Warns :class:`~posehmm.errors.ConvergenceWarning` if the
-        log-likelihood decreases by more than rounding.
+        log-likelihood decreases by more than ``max(tol, 1e-6)`` relative.
     """
     dtype = jnp.result_type(params.means)
     x = jnp.asarray(x, dtype)
@@ -165,7 +165,10 @@ def fit_em(params: HMMParams, x, mask, *, num_iters: int = 100, tol: float = 1e-
             callback(it, ll)
         if trace:
             prev = trace[-1]
-            if ll < prev - 1e-6 * abs(prev) - 1e-8:
+            # The additive variance floor makes Baum-Welch slightly non-monotone (measured: 2e-6
+            # relative with dynamic features on CMU running); a decrease within the stopping
+            # tolerance ends the fit as converged, a larger one warns.
+            if ll < prev - max(tol, 1e-6) * abs(prev) - 1e-8:
                 warnings.warn(f"EM log-likelihood decreased from {prev:.6g} to {ll:.6g} at iteration {it}",
                               ConvergenceWarning, stacklevel=2)
             if abs(ll - prev) <= tol * abs(prev):

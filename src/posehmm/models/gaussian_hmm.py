@@ -32,7 +32,8 @@ from ..registry import register_kind
 from ..hmm.inference import log_likelihood
 from ..transform import SequenceTransform
 from . import dynamic
-from .trajectory_scale import fit_trajectory_scale, scaled_log_sigma
+from .trajectory_scale import (fit_trajectory_scale, global_variance_postfilter, scaled_log_sigma,
+                               training_global_variance)
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -63,6 +64,8 @@ class GaussianHMM(MotionModel):
         self.params: HMMParams | None = None
         self.trajectory_scale: np.ndarray | None = None
         """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
+        self.trajectory_gv: np.ndarray | None = None
+        """With deltas: ``(D,)`` the training data's global variance, the target of the samples' postfilter."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -97,6 +100,12 @@ class GaussianHMM(MotionModel):
     @property
     def is_fitted(self) -> bool:
         return self.params is not None
+
+    def _postfilter(self, x) -> np.ndarray:
+        """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
+        if self.config.global_variance and self.trajectory_gv is not None:
+            return global_variance_postfilter(x, self.trajectory_gv)
+        return np.asarray(x)
 
     def _scale(self) -> np.ndarray:
         """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
@@ -142,8 +151,9 @@ class GaussianHMM(MotionModel):
                                       callback=cb)
             trace, conv = info.log_likelihoods, info.converged
         self.params = params
-        self.trajectory_scale = None
+        self.trajectory_scale = self.trajectory_gv = None
         if self.config.deltas:
+            self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(params.initial_probs, params.transition_matrix, params.means,
                                                          params.log_sigma, statics, self.config.deltas)
         self.info = FitInfo("hmm", trace, len(trace), conv, time.perf_counter() - start, None)
@@ -212,8 +222,8 @@ class GaussianHMM(MotionModel):
                                         jnp.broadcast_to(self.params.means, (k,) + mu.shape),
                                         scaled_log_sigma(self.params.log_sigma, self._scale(), self.config.deltas),
                                         first, order=self.config.deltas, num_timesteps=t)
-        return Samples(np.asarray(x), states, SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(),
-                                                             np.broadcast_to(mu, (k,) + mu.shape).copy()))
+        return Samples(self._postfilter(x), states,
+                       SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(), np.broadcast_to(mu, (k,) + mu.shape).copy()))
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
         """Imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy: the posterior
@@ -231,6 +241,20 @@ class GaussianHMM(MotionModel):
         rec = restore(out, b, self.transform, xs, obs)
         return rec[0] if single else rec
 
+    def reconstruct_std(self, x, observed, *, adapt: bool = True):
+        """Posterior standard deviation of :meth:`reconstruct`'s imputation, ``(T, D)`` NumPy (a list for
+        list input) in the data's coordinates, 0 at observed entries: the per-frame mixture's, or with
+        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`). ``adapt`` as in
+        :meth:`reconstruct`."""
+        require_mask(observed)
+        xs, obs, single = as_lists(x, observed)
+        b = self._batch(xs, obs, features=False)
+        theta = self._theta_batch(b.x.shape[0])
+        std = dynamic.impute_std(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
+                                 theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+        rec = dynamic.restore_std(std, b)
+        return rec[0] if single else rec
+
     def to_file(self) -> tuple[dict, dict]:
         """Arrays :data:`~posehmm.models.io.HMM_ARRAYS` and the metadata of a model file."""
         from .io import HMM_ARRAYS
@@ -238,20 +262,22 @@ class GaussianHMM(MotionModel):
         arrays = {name: np.asarray(getattr(self.params, name)) for name in HMM_ARRAYS}
         if self.config.deltas:
             arrays["trajectory_scale"] = self._scale()
+            if self.trajectory_gv is not None:
+                arrays["trajectory_gv"] = np.asarray(self.trajectory_gv, np.float64)
         return arrays, {"num_states": self.params.num_states, "emission_dim": self.params.emission_dim,
                         "config": self.config.to_dict(), "seed": self.config.seed}
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "GaussianHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
-        from .io import HMM_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_scale_of
+        from .io import HMM_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_arrays_of
 
         q, d, config = file_config(path, meta, HMMConfig)
         require_arrays(path, arrays, HMM_ARRAYS, q, d)
         params = HMMParams(*(jnp.asarray(arrays[name]) for name in HMM_ARRAYS))
-        scale = trajectory_scale_of(path, arrays, config)
+        extra_arrays = trajectory_arrays_of(path, arrays, config)
         model = cls.from_params(params, info=file_fit_info(meta), **config)
-        model.trajectory_scale = scale
+        model.trajectory_scale, model.trajectory_gv = extra_arrays["trajectory_scale"], extra_arrays["trajectory_gv"]
         return model
 
     def __repr__(self) -> str:

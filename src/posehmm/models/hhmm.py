@@ -37,7 +37,8 @@ from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mea
 from ..registry import register_kind
 from ..transform import SequenceTransform
 from . import dynamic
-from .trajectory_scale import fit_trajectory_scale, scaled_log_sigma
+from .trajectory_scale import (fit_trajectory_scale, global_variance_postfilter, scaled_log_sigma,
+                               training_global_variance)
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -95,6 +96,8 @@ class HHMM(MotionModel):
         self.train_theta: SequenceParams | None = None
         self.trajectory_scale: np.ndarray | None = None
         """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
+        self.trajectory_gv: np.ndarray | None = None
+        """With deltas: ``(D,)`` the training data's global variance, the target of the samples' postfilter."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -186,8 +189,9 @@ class HHMM(MotionModel):
         self.hyper = hyper
         self.train_theta = theta
         self.tied_means = theta.means[0] if self.config.tie_means else None
-        self.trajectory_scale = None
+        self.trajectory_scale = self.trajectory_gv = None
         if self.config.deltas:
+            self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(hyper.initial_probs, jnp.asarray(theta.transition_matrix),
                                                          jnp.asarray(theta.means), hyper.log_sigma, statics,
                                                          self.config.deltas)
@@ -196,6 +200,12 @@ class HHMM(MotionModel):
         return self
 
     # -- using a fitted model ----------------------------------------------------------------------
+
+    def _postfilter(self, x) -> np.ndarray:
+        """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
+        if self.config.global_variance and self.trajectory_gv is not None:
+            return global_variance_postfilter(x, self.trajectory_gv)
+        return np.asarray(x)
 
     def _scale(self) -> np.ndarray:
         """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
@@ -314,6 +324,7 @@ class HHMM(MotionModel):
                 jnp.asarray(theta.means, self._dtype()),
                 scaled_log_sigma(self.hyper.log_sigma, self._scale(), self.config.deltas), first, order=self.config.deltas,
                 num_timesteps=num_timesteps))
+            x = self._postfilter(x)
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True):
@@ -341,6 +352,21 @@ class HHMM(MotionModel):
         rec = restore(out, b, self.transform, xs, obs)   # observed entries exactly as given, not x' s + m
         return rec[0] if single else rec
 
+    def reconstruct_std(self, x, observed, *, adapt: bool = True):
+        """Posterior standard deviation of :meth:`reconstruct`'s imputation, ``(T, D)`` NumPy (a list for
+        list input) in the data's coordinates, 0 at observed entries: the per-frame mixture's, or with
+        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`), under the same
+        (adapted, when ``adapt``) :math:`\\theta`."""
+        require_mask(observed)
+        xs, obs, single = as_lists(x, observed)
+        b = self._batch(xs, obs, features=False)
+        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        theta = self._adapt_batch(fb.x, fb.mask, fb.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
+        std = dynamic.impute_std(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means,
+                                 b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+        rec = dynamic.restore_std(std, b)
+        return rec[0] if single else rec
+
     # -- files -------------------------------------------------------------------------------------
 
     def to_file(self) -> tuple[dict, dict]:
@@ -352,23 +378,25 @@ class HHMM(MotionModel):
             arrays["tied_means"] = np.asarray(self.tied_means)
         if self.config.deltas:
             arrays["trajectory_scale"] = self._scale()
+            if self.trajectory_gv is not None:
+                arrays["trajectory_gv"] = np.asarray(self.trajectory_gv, np.float64)
         return arrays, {"num_states": self.hyper.num_states, "emission_dim": self.hyper.emission_dim,
                         "config": self.config.to_dict(), "seed": self.config.seed}
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "HHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
-        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_scale_of
+        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_arrays_of
 
         q, d, config = file_config(path, meta, EBConfig)
         tied = "tied_means" in arrays
         config["tie_means"] = tied
         require_arrays(path, arrays, HYPER_ARRAYS + (("tied_means",) if tied else ()), q, d)
         hyper = HHMMHyper(*(jnp.asarray(arrays[name]) for name in HYPER_ARRAYS))
-        scale = trajectory_scale_of(path, arrays, config)
+        extra_arrays = trajectory_arrays_of(path, arrays, config)
         model = cls.from_hyper(hyper, kind=meta.get("kind"), tied_means=arrays.get("tied_means"),
                                info=file_fit_info(meta), **config)
-        model.trajectory_scale = scale
+        model.trajectory_scale, model.trajectory_gv = extra_arrays["trajectory_scale"], extra_arrays["trajectory_gv"]
         return model
 
     def __repr__(self) -> str:

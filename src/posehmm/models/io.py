@@ -82,6 +82,8 @@ FORMAT = "posehmm.model"
 FORMAT_VERSION = 1
 HYPER_ARRAYS = ("initial_probs", "log_sigma", "concentration", "prior_means", "prior_log_scale")
 HMM_ARRAYS = ("initial_probs", "transition_matrix", "means", "log_sigma")
+TRAJECTORY_ARRAYS = ("trajectory_scale", "trajectory_gv")
+"""Per-channel ``(D,)`` arrays of a model with dynamic features (:mod:`posehmm.models.trajectory_scale`)."""
 MAX_METADATA_BYTES = 16 << 20
 """Most decompressed bytes of the ``__metadata__`` member (a 0-d UTF-32 array: 4 bytes a character)."""
 MAX_JSON_DEPTH = 64
@@ -93,8 +95,8 @@ MAX_INFLATED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
 """Most entries a model file's zip directory may list."""
 _META_KEY = "__metadata__"
-_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means", "trajectory_scale"),
-                "hhmm-a": HYPER_ARRAYS + ("tied_means", "trajectory_scale"), "hmm": HMM_ARRAYS + ("trajectory_scale",)}
+_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means",) + TRAJECTORY_ARRAYS,
+                "hhmm-a": HYPER_ARRAYS + ("tied_means",) + TRAJECTORY_ARRAYS, "hmm": HMM_ARRAYS + TRAJECTORY_ARRAYS}
 
 
 def _json_default(obj):
@@ -277,30 +279,34 @@ def require_arrays(path, arrays: dict, names, q: int, d: int) -> None:
             raise ModelFileError(f"{path}: array {name!r} must be finite floating point")
 
 
-def trajectory_scale_of(path, arrays: dict, config) -> np.ndarray | None:
-    """The optional ``trajectory_scale`` ``(D,)`` of a model with dynamic features (None without
-    deltas; ones for a file written before it existed), checked: finite, within
-    :data:`~posehmm.models.trajectory_scale.SCALE_RANGE`, one per static channel."""
-    from .trajectory_scale import SCALE_RANGE
+def trajectory_arrays_of(path, arrays: dict, config) -> dict:
+    """``{"trajectory_scale": (D,), "trajectory_gv": (D,) or None}`` of a model with dynamic features
+    (both None without deltas; a scale of ones and no global variance for a file written before they
+    existed), checked: floating point, one per static channel, within their bounds
+    (:mod:`posehmm.models.trajectory_scale`)."""
+    from .trajectory_scale import GV_MAX, SCALE_RANGE
 
     deltas = int(config.get("deltas", 0) or 0)
-    a = arrays.get("trajectory_scale")
     if not deltas:
-        if a is not None:
-            raise ModelFileError(f"{path}: array 'trajectory_scale' is only for models with deltas")
-        return None
+        for name in TRAJECTORY_ARRAYS:
+            if name in arrays:
+                raise ModelFileError(f"{path}: array {name!r} is only for models with deltas")
+        return dict.fromkeys(TRAJECTORY_ARRAYS)
     k = deltas + 1
     d = arrays["log_sigma"].shape[1]
     if d % k:
         raise ModelFileError(f"{path}: {d} features are not a multiple of the {k} windows of deltas={deltas}")
-    if a is None:
-        return np.ones(d // k)
-    if a.shape != (d // k,):
-        raise ModelFileError(f"{path}: array 'trajectory_scale' has shape {a.shape}, expected {(d // k,)}")
-    if a.dtype.kind != "f" or not np.all((a >= SCALE_RANGE[0]) & (a <= SCALE_RANGE[1])):
-        raise ModelFileError(f"{path}: array 'trajectory_scale' must be floating point in "
-                             f"[{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}]")
-    return np.asarray(a, np.float64)
+    out = {"trajectory_scale": np.ones(d // k), "trajectory_gv": None}
+    for name, (low, high) in (("trajectory_scale", SCALE_RANGE), ("trajectory_gv", (0.0, GV_MAX))):
+        a = arrays.get(name)
+        if a is None:
+            continue
+        if a.shape != (d // k,):
+            raise ModelFileError(f"{path}: array {name!r} has shape {a.shape}, expected {(d // k,)}")
+        if a.dtype.kind != "f" or not np.all((a >= low) & (a <= high)):
+            raise ModelFileError(f"{path}: array {name!r} must be floating point in [{low:g}, {high:g}]")
+        out[name] = np.asarray(a, np.float64)
+    return out
 
 
 def file_config(path, meta: dict, config_class) -> tuple[int, int, dict]:

@@ -15,6 +15,14 @@ and ``r^T A r = sum_j sum_t p_j[t] (W_j r)_t^2`` (``p_j`` the path's precisions 
 Scaling every window's variance of channel ``d`` by ``lambda_d`` leaves ``c_bar`` unchanged and
 multiplies the covariance by ``lambda_d``, so samples use ``log_sigma + log(lambda_d) / 2`` on all
 of channel ``d``'s features (:func:`scaled_log_sigma`); imputations (the mean) are unchanged.
+
+The scale gives samples the data's roughness (velocity energy) but not its spread: the residual of
+real motion about ``c_bar`` is mostly slow, and ``A^{-1}`` mostly fast, so each sample's variance
+about its own mean stays below the data's (0.48-0.66x on walking). HMM-based speech synthesis met
+the same over-smoothing with the global variance (GV; Toda & Tokuda 2007), here in its postfilter
+form (variance scaling; Silen et al. 2012): :func:`global_variance_postfilter` scales each sampled
+channel about its mean so that its variance over the sequence is the training sequences' mean
+variance (:func:`training_global_variance`), by a factor within :data:`GV_FACTOR_RANGE`.
 """
 
 from __future__ import annotations
@@ -28,10 +36,15 @@ import numpy as np
 from ..hmm import trajectory as tr
 from . import dynamic
 
-__all__ = ["fit_trajectory_scale", "scaled_log_sigma", "SCALE_RANGE"]
+__all__ = ["fit_trajectory_scale", "scaled_log_sigma", "training_global_variance", "global_variance_postfilter",
+           "SCALE_RANGE", "GV_FACTOR_RANGE", "GV_MAX"]
 
 SCALE_RANGE = (1e-3, 1e3)
 """Bounds of every ``lambda_d`` (as fitted, and as accepted from a model file)."""
+GV_FACTOR_RANGE = (0.25, 4.0)
+"""Bounds of the postfilter's factor on a sampled channel's deviation from its mean."""
+GV_MAX = 1e12
+"""The largest global variance a model file may hold."""
 
 
 @partial(jax.jit, static_argnames="order")
@@ -86,3 +99,22 @@ def scaled_log_sigma(log_sigma, scale, order: int):
     k = dynamic.num_windows(order)
     add = 0.5 * jnp.log(jnp.tile(jnp.asarray(scale, jnp.result_type(log_sigma)), k))
     return log_sigma + add[None, :]
+
+
+def training_global_variance(sequences) -> np.ndarray:
+    """``(D,)`` the mean over ``sequences`` (list of ``(T_n, D)``, model coordinates) of each channel's
+    variance over the sequence (the global variance of HMM-based speech synthesis)."""
+    return np.mean([np.var(np.asarray(s, np.float64), axis=0) for s in sequences], axis=0)
+
+
+def global_variance_postfilter(x, gv) -> np.ndarray:
+    """``x (N, T, D)`` with every sequence's channel ``d`` scaled about its mean to variance ``gv[d]``
+    (factor clipped to :data:`GV_FACTOR_RANGE`; a channel with no variance, or ``T < 2``, is kept)."""
+    x = np.asarray(x, np.float64)
+    if x.shape[1] < 2:
+        return x
+    mean = x.mean(axis=1, keepdims=True)
+    var = x.var(axis=1, keepdims=True)
+    ok = var > 1e-12 * (1.0 + np.asarray(gv)[None, None, :])
+    factor = np.clip(np.sqrt(np.asarray(gv)[None, None, :] / np.where(ok, var, 1.0)), *GV_FACTOR_RANGE)
+    return mean + np.where(ok, factor, 1.0) * (x - mean)

@@ -1,0 +1,130 @@
+"""Issue #29's targets on the leave-one-subject-out protocol: frame-wise HHMM-M, its imputation
+blurred after the fact by the best Gaussian, and HHMM-M with dynamic features (``deltas``).
+
+For every fold (one subject held out) and seed, on the left leg and the right arm hidden for the
+first half of each test window: PCC and RMSE (degrees) on the held-out subject (``cross``) and on
+held-back walks of the training subjects (``same``); for each model the velocity energy of its
+samples (mean squared frame-to-frame change) relative to the training windows, both in the model's
+coordinates, and the window MMD of its samples to the held-out windows (the LOSO protocol's).
+The blur's sigma is chosen per fold and seed on the cross-subject windows themselves (an upper
+bound on what smoothing after the fact can do).
+
+    python benchmarks/trajectory_targets.py --data-dir ../shared/data --actions walking --seeds 0 1 2
+
+The data used here was obtained from mocap.cs.cmu.edu. The database was created with funding from
+NSF EIA-0196217.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+PARTS = ("left_leg", "right_arm")
+SIGMAS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+
+
+def blurred(triplets, sigma: float):
+    """The imputations of ``triplets`` smoothed along time by a Gaussian of ``sigma`` frames, observed
+    entries kept as given."""
+    from scipy.ndimage import gaussian_filter1d
+
+    out = []
+    for true, imputed, hidden in triplets:
+        smooth = gaussian_filter1d(imputed, sigma, axis=0, mode="nearest")
+        out.append((true, np.where(hidden, smooth, imputed), hidden))
+    return out
+
+
+def velocity_energy(xs) -> float:
+    return float(np.mean([np.mean(np.diff(np.asarray(x), axis=0) ** 2) for x in xs]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data-dir", default="../shared/data")
+    ap.add_argument("--actions", nargs="+", default=["walking"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--states", type=int, default=10)
+    ap.add_argument("--deltas", type=int, default=2)
+    ap.add_argument("--num-generated", type=int, default=60)
+    args = ap.parse_args()
+
+    from posehmm.runtime import enable_x64
+
+    enable_x64()
+    from posehmm.data.preprocess import Pipeline
+    from posehmm.datasets import load_cmu, resolve_root
+    from posehmm.experiments.loso import _model_view, _windows, loso_folds
+    from posehmm.experiments.protocol import reconstruct_hidden
+    from posehmm.metrics.reconstruction import reconstruction_scores
+    from posehmm.metrics.synthesis import synthesis_scores
+    from posehmm.models import HHMM
+
+    root = resolve_root(args.data_dir)
+    for action in args.actions:
+        motions = load_cmu(action, root=root, strict=False)
+        by_trial: dict[str, list] = {}
+        for m in motions:
+            by_trial.setdefault(m.meta["trial"], []).append(m)
+        rows: dict[str, dict[str, list]] = {}
+
+        def add(name, key, value):
+            rows.setdefault(name, {}).setdefault(key, []).append(value)
+
+        for fold in loso_folds(action, list(by_trial)):
+            if not fold.train:
+                continue
+            train_m = [m for t in fold.train for m in by_trial[t]]
+            pipeline = Pipeline.fit(train_m, window=60, stride=30)
+            train = _windows(pipeline, train_m, 10)
+            tests = {g: _windows(pipeline, [m for t in trials for m in by_trial[t]], 30)
+                     for g, trials in (("same", fold.same_subject), ("cross", fold.cross_subject))}
+            groups, deg = pipeline.channel_groups(), pipeline.degrees_per_unit()
+            held = [s for seqs in tests.values() for s in seqs]
+            for seed in args.seeds:
+                t0 = time.perf_counter()
+                models = {d: HHMM(num_states=args.states, centre=True, scale_floor=1.0, deltas=d, seed=seed).fit(train)
+                          for d in (0, args.deltas)}
+                trip = {(d, g, p): reconstruct_hidden(models[d], seqs, groups[p])
+                        for d in models for g, seqs in tests.items() if seqs for p in PARTS if groups.get(p)}
+
+                def score(triplets):
+                    r = reconstruction_scores(triplets, degrees_per_unit=deg)
+                    return r["pcc"], r["rmse_deg"]
+
+                for (d, g, p), t in trip.items():
+                    pcc, rmse = score(t)
+                    add(f"deltas={d}", f"{g}_pcc", pcc)
+                    add(f"deltas={d}", f"{g}_rmse", rmse)
+                # the best blur of the frame-wise imputation, chosen on the cross-subject windows
+                best = max(SIGMAS, key=lambda s: np.mean([score(blurred(trip[(0, "cross", p)], s))[0] for p in PARTS
+                                                          if (0, "cross", p) in trip]))
+                add("deltas=0 blurred", "sigma", best)
+                for (d, g, p), t in trip.items():
+                    if d == 0:
+                        pcc, rmse = score(blurred(t, best))
+                        add("deltas=0 blurred", f"{g}_pcc", pcc)
+                        add("deltas=0 blurred", f"{g}_rmse", rmse)
+                for d, m in models.items():
+                    real = _model_view(m, train)
+                    gen = [np.asarray(x) for x in m.sample(1000 + seed, args.num_generated, 60).x]
+                    add(f"deltas={d}", "velocity_ratio", velocity_energy(gen) / velocity_energy(real))
+                    ref = _model_view(m, held)
+                    add(f"deltas={d}", "window_mmd", synthesis_scores(gen, ref)["mmd"]["windows"])
+                print(f"[{action}] -{fold.held_out} seed {seed}: {time.perf_counter() - t0:.0f} s", flush=True)
+
+        print(f"\n{action}: HHMM-M standardise, Q={args.states}, seeds {args.seeds}, mean of {' and '.join(PARTS)}, "
+              "over folds and seeds")
+        keys = ("cross_pcc", "cross_rmse", "same_pcc", "same_rmse", "velocity_ratio", "window_mmd", "sigma")
+        print("| model | " + " | ".join(keys) + " |")
+        print("|---" * (len(keys) + 1) + "|")
+        for name, vals in rows.items():
+            cells = [f"{np.mean(vals[k]):.4f}" if k in vals else "–" for k in keys]
+            print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
