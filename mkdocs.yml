@@ -24,6 +24,7 @@ nav:
   - Home: index.md
   - Architecture: architecture.md
   - Cross-subject generalisation: cross_subject.md
+  - Trajectories (dynamic features): trajectories.md
   - Adversarial learning (HHMM-A): adversarial.md
   - API reference:
       - Foundation: api/foundation.md

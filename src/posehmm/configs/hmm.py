@@ -61,7 +61,7 @@ def scale_floor_option():
 class HMMConfig:
     """Settings of :class:`~posehmm.models.gaussian_hmm.GaussianHMM` (JSON-serialisable): ``num_states``,
     Baum-Welch ``max_iter`` and relative ``tol``, variance floor ``min_variance``, k-means ``n_init``
-    and ``seed``; ``centre`` and ``scale_floor`` as in :class:`EBConfig`."""
+    and ``seed``; ``centre``, ``scale_floor``, ``deltas`` and ``global_variance`` as in :class:`EBConfig`."""
 
     num_states: int = option(10, low=1, high=MAX_STATES)
     max_iter: int = option(100, low=0, high=100_000)
