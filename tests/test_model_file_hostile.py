@@ -832,8 +832,8 @@ def test_a_resumed_cli_fit_reports_a_checkpoint_bomb_as_one_line(tmp_path, capsy
     monkeypatch.chdir(tmp_path)
     from posehmm.learn.adversarial import loop
 
-    monkeypatch.setattr(loop, "_init_from_hhmm_m", lambda x, m, q, seed, dtype: loop._placeholder_hyper(q, x.shape[2],
-                                                                                                        dtype))
+    monkeypatch.setattr(loop, "_init_from_hhmm_m",
+                        lambda x, m, q, seed, dtype, *_: loop._placeholder_hyper(q, x.shape[2], dtype))
     with bounded_memory():
         rc = main(["fit", "demo", "--method", "hhmm-a", "--states", "3", "--epochs", "2", "--resume", "--quiet",
                    "--out", "a.npz"])

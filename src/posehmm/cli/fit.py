@@ -129,7 +129,11 @@ def register(sub) -> None:
 def _flag_text(name: str, value) -> str:
     """``--deltas 2`` / ``--centre`` for a recommended option (its flag and value)."""
     flag = "--" + name.replace("_", "-")
-    return flag if value is True else f"--no-{flag[2:]}" if value is False else f"{flag} {value:g}"
+    if isinstance(value, bool):
+        return flag if value else f"--no-{flag[2:]}"
+    if isinstance(value, (tuple, list)):
+        return f"{flag} {','.join(map(str, value))}"
+    return f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
 
 
 def _kind_options(args, kind: str, out: Path) -> dict:

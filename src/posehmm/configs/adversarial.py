@@ -66,7 +66,16 @@ class AdversarialConfig:
             its noise-free state-mean path :math:`\\mu_{z_t}`, the quantity an imputation
             :math:`\\sum_q\\gamma_t(q)\\mu_q` is made of (with ``smoothing`` to round its steps).
             :math:`\\sigma` then gets no gradient and :math:`\\pi` the score of :math:`z_1`.
-            Needs ``estimator`` ``"pathwise"`` or ``"score"``.
+            Needs ``estimator`` ``"pathwise"`` or ``"score"``. With ``deltas`` the mean path is the
+            noise-free maximum-likelihood trajectory along the state path.
+        deltas: dynamic features of the generator (``HHMM(deltas=...)``, :mod:`posehmm.models.dynamic`):
+            0 frame-wise (the paper); 1 or 2, its states model ``[static, delta(, delta-delta)]``
+            and a generated sequence is the static trajectory along its state path (the
+            maximum-likelihood trajectory plus a draw from its covariance), which the discriminator
+            compares with the real static motion. Needs ``estimator="pathwise"``: the score-function
+            and ``reparam`` estimators use the frame-wise emission score
+            :math:`\\nabla\\log P(X \\mid \\theta, \\hat\\theta)` of an HMM, which a trajectory's
+            density is not.
     """
 
     discriminator: str = option("hmm", choices=DISCRIMINATORS, flag="--discriminator",
@@ -103,6 +112,7 @@ class AdversarialConfig:
     compare: str = option("frames", choices=COMPARE, flag="--compare",
                           help="what of a generated sequence the discriminator judges: its sampled frames "
                                "(default, method.md §3.2) or its noise-free state-mean path")
+    deltas: int = option(0, low=0, high=2)
 
     def __post_init__(self):
         check(self)             # plain types; learn a tuple, so the config hashes (a static jit argument)
@@ -111,6 +121,10 @@ class AdversarialConfig:
         if self.compare == "mean_path" and self.estimator == "reparam":
             raise InvalidValueError("compare='mean_path' needs estimator 'pathwise' or 'score' (the reparam "
                                     "estimator differentiates the frames' density, which a mean path does not have)")
+        if self.deltas and self.estimator != "pathwise":
+            raise InvalidValueError(f"estimator={self.estimator!r} is not available with deltas={self.deltas}: it uses "
+                                    "the frame-wise HMM emission score, and a trajectory's density given its state "
+                                    "path is not the product of per-frame emissions; use estimator='pathwise'")
 
     def resume_key(self) -> dict:
         """Fields a resumed run must share with the checkpoint (all but ``epochs``)."""

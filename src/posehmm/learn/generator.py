@@ -18,6 +18,16 @@ compilation per batch shape on CPU (measured when the sampler was written, the r
 HHMM's samples were once drawn on the host), and the learner needs every draw as a function of
 noise drawn up front (one uniform draw per batch, no random-number generation inside a loop).
 
+With ``deltas > 0`` (:func:`sample_batch`'s ``deltas``) the states model dynamic features
+``o = W c`` (HTS, :mod:`posehmm.hmm.trajectory`): :math:`\\mu` and :math:`\\sigma` have
+``(deltas + 1) D`` columns, ``[static | delta | delta-delta]``, and a sequence's frames are the
+static trajectory :math:`c = \\bar c + L^{-T} z` along its state path: :math:`\\bar c` the
+maximum-likelihood trajectory of the path's means and precisions, :math:`A = L L^T` its precision
+and :math:`z` standard normal noise drawn up front (:func:`path_frames`, :func:`trajectory_frames`;
+pure and differentiable in :math:`\\mu_n` and :math:`\\log\\sigma`, the banded solve included).
+These are the frames ``posehmm.models.dynamic.path_trajectory`` samples, with the noise given
+instead of keyed.
+
 Nothing here validates traced values.
 """
 
@@ -33,6 +43,7 @@ import numpy as np
 from jax import lax
 from jax.scipy.special import ndtri
 
+from ..hmm import trajectory as tr
 from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
 from .. import priors
 from ..params import HHMMHyper, HMMParams, SequenceParams
@@ -44,6 +55,8 @@ __all__ = [
     "to_hyper",
     "sample_one",
     "sample_batch",
+    "path_frames",
+    "trajectory_frames",
     "sample_hhmm",
     "sample_paths",
     "sample_theta",
@@ -83,7 +96,10 @@ class GeneratedBatch(NamedTuple):
         means: ``(N, Q, D)`` :math:`\\mu_n`.
         mean_noise: ``(N, Q, D)`` :math:`\\varepsilon_n`, with :math:`\\mu_n = \\mu_0 + s_0 \\varepsilon_n`.
         states: ``(N, T)`` int32 state paths.
-        x: ``(N, T, D)`` frames.
+        x: ``(N, T, D)`` frames (with ``deltas``: the static trajectories, ``D`` static channels
+            while ``means`` has ``(deltas + 1) D`` columns).
+        trajectory_noise: with ``deltas``, ``(N, T, D)`` the standard normal :math:`z` of
+            :func:`trajectory_frames` (zeros for noise-free trajectories, 0 on padding); None without.
     """
 
     log_transition: jax.Array
@@ -91,6 +107,7 @@ class GeneratedBatch(NamedTuple):
     mean_noise: jax.Array
     states: jax.Array
     x: jax.Array
+    trajectory_noise: jax.Array | None = None
 
 
 def to_unconstrained(hyper: HHMMHyper) -> GeneratorParams:
@@ -165,10 +182,9 @@ def _log_gamma_variates(key: jax.Array, shape_param, shape: tuple[int, ...], dty
     return _log_gamma_from_noise(a, z, log_u, jnp.log(u[2 * k:]).reshape(shape))
 
 
-def _paths(initial_probs, log_a, means, log_sigma, u, noise):
-    """States ``(N, T)`` and frames ``(N, T, D)`` of ``N`` HMMs ``(pi, exp(log_a[n]), means[n], sigma)``
-    from pre-drawn noise: uniforms ``u (T, N)`` (states, by inverse CDF: no random-number
-    generation inside the scan) and standard normals ``noise (N, T, D)``."""
+def _state_paths(initial_probs, log_a, u):
+    """States ``(N, T)`` of ``N`` Markov chains ``(pi, exp(log_a[n]))`` from pre-drawn uniforms
+    ``u (T, N)`` (by inverse CDF: no random-number generation inside the scan)."""
     n = log_a.shape[0]
     z0 = inverse_cdf_draw(inverse_cdf_table(initial_probs), u[0])
     a_rows = inverse_cdf_table(jnp.exp(log_a))          # every row of every sequence once, not per step
@@ -179,21 +195,71 @@ def _paths(initial_probs, log_a, means, log_sigma, u, noise):
         return z_next, z_next
 
     _, zs = lax.scan(step, z0, u[1:])
-    states = jnp.concatenate([z0[None], zs], axis=0).T                      # (N, T)
+    return jnp.concatenate([z0[None], zs], axis=0).T                         # (N, T)
+
+
+def _paths(initial_probs, log_a, means, log_sigma, u, noise):
+    """States ``(N, T)`` and frames ``(N, T, D)`` of ``N`` HMMs ``(pi, exp(log_a[n]), means[n], sigma)``
+    from pre-drawn noise: uniforms ``u (T, N)`` (states, by inverse CDF: no random-number
+    generation inside the scan) and standard normals ``noise (N, T, D)``."""
+    states = _state_paths(initial_probs, log_a, u)
     mu_t = jnp.take_along_axis(means, states[..., None], axis=1)             # (N, T, D)
     return states, mu_t + jnp.exp(log_sigma[states]) * noise
 
 
-def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timesteps: int) -> GeneratedBatch:
+def path_frames(states, means, log_sigma, noise, length, order: int):
+    """The static trajectory ``(T, D)`` along one state path: :math:`\\bar c + L^{-T} z`.
+
+    Args:
+        states: ``(T,)`` int state path.
+        means, log_sigma: ``(Q, K D)`` the sequence's state means and the emission log-scales of
+            the ``K = order + 1`` feature blocks (``[static | delta | delta-delta]``).
+        noise: ``(T, D)`` standard normal :math:`z` (zeros: the maximum-likelihood trajectory itself).
+        length: frames of the sequence (``<= T``); frames past it come back as 0.
+        order: dynamic windows (1 or 2; :func:`posehmm.hmm.trajectory.delta_windows`).
+
+    Per channel, the frame precisions :math:`1/\\sigma^2_{z_t}` and means :math:`\\mu_{z_t}` of
+    every window's feature (zero precision where a window reaches past the ends) give the banded
+    system :math:`A c = b` (:func:`posehmm.hmm.trajectory.ml_trajectory`); the draw is
+    :math:`\\bar c + L^{-T} z` with :math:`A = L L^T`, i.e. :math:`N(\\bar c, A^{-1})`. Pure ``jnp``,
+    differentiable in ``means`` and ``log_sigma``.
+    """
+    windows = tr.delta_windows(order)
+    k = len(windows)
+    t_max = states.shape[0]
+    d = means.shape[-1] // k
+    inside = jnp.arange(t_max, dtype=jnp.int32) < jnp.asarray(length, jnp.int32)
+    valid = tr.window_valid(inside, windows)                                 # (K, T)
+    p = jnp.exp(-2.0 * log_sigma)[states].reshape(t_max, k, d)               # (T, K, D)
+    p = jnp.where(valid.T[:, :, None], p, jnp.zeros_like(p))
+    m = means[states].reshape(t_max, k, d)
+    values = jnp.zeros((t_max,), means.dtype)
+
+    def one(pc, mc, zc):
+        traj = tr.ml_trajectory(pc.T, mc.T, windows, ~inside, values)
+        return traj.mean + tr.solve_upper(traj.chol, jnp.where(inside, zc, jnp.zeros_like(zc)))
+
+    return jax.vmap(one, in_axes=(2, 2, 1), out_axes=1)(p, m, noise)
+
+
+def trajectory_frames(states, means, log_sigma, noise, lengths, order: int):
+    """:func:`path_frames` of a batch: ``states (N, T)``, ``means (N, Q, K D)``, shared
+    ``log_sigma (Q, K D)``, ``noise (N, T, D)``, ``lengths (N,)``; ``(N, T, D)``."""
+    return jax.vmap(path_frames, in_axes=(0, 0, None, 0, 0, None))(states, means, log_sigma, noise, lengths, order)
+
+
+def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timesteps: int, *, deltas: int = 0,
+            lengths=None, noise: bool = True) -> GeneratedBatch:
     dtype = jnp.result_type(gen.prior_means)
     n, t = num_sequences, num_timesteps
-    q, d = gen.prior_means.shape
+    q, d_feat = gen.prior_means.shape
+    d = d_feat // (deltas + 1)      # the frames' channels: the static ones with deltas
     # One uniform draw for everything (each separate RNG call costs compile time), split into
     # normals (by the inverse normal CDF) and uniforms. The inverse CDF is taken of each slice, not
     # of one array of every normal: the same values, and XLA then keeps no (N, T, D) array of
     # normals beside the frames (temporaries for N = 16, T = 1e5, D = 48: 0.95 GB, not 3.7 GB).
     k = _GAMMA_PROPOSALS * n * q * q
-    sizes = {"gamma_z": k, "mean_eps": n * q * d, "noise": n * t * d,
+    sizes = {"gamma_z": k, "mean_eps": n * q * d_feat, "noise": n * t * d,
              "gamma_u": k, "boost_u": n * q * q, "state_u": t * n}
     u = jax.random.uniform(key, (sum(sizes.values()),), dtype, minval=jnp.finfo(dtype).tiny)
     num_normal = sizes["gamma_z"] + sizes["mean_eps"] + sizes["noise"]
@@ -209,23 +275,38 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
                                   jnp.log(offs["gamma_u"]).reshape(_GAMMA_PROPOSALS, n, q, q),
                                   jnp.log(offs["boost_u"]).reshape(n, q, q))
     log_a = log_g - jax.nn.logsumexp(log_g, axis=-1, keepdims=True)
-    eps = offs["mean_eps"].reshape(n, q, d)
+    eps = offs["mean_eps"].reshape(n, q, d_feat)
     means = gen.prior_means + jnp.exp(gen.prior_log_scale) * eps
-    states, x = _paths(jax.nn.softmax(gen.initial_logits), log_a, means, gen.log_sigma,
-                       offs["state_u"].reshape(t, n), offs["noise"].reshape(n, t, d))
-    return GeneratedBatch(log_a, means, eps, states, x)
+    if not deltas:
+        states, x = _paths(jax.nn.softmax(gen.initial_logits), log_a, means, gen.log_sigma,
+                           offs["state_u"].reshape(t, n), offs["noise"].reshape(n, t, d))
+        return GeneratedBatch(log_a, means, eps, states, x)
+    # Trajectories: the same states, then c = ML trajectory + L^{-T} z along each path.
+    states = _state_paths(jax.nn.softmax(gen.initial_logits), log_a, offs["state_u"].reshape(t, n))
+    lengths = jnp.full((n,), t, jnp.int32) if lengths is None else jnp.asarray(lengths, jnp.int32)
+    inside = jnp.arange(t, dtype=jnp.int32)[None, :] < lengths[:, None]
+    z = offs["noise"].reshape(n, t, d)
+    z = jnp.where(inside[..., None] & noise, z, jnp.zeros_like(z))
+    x = trajectory_frames(states, means, gen.log_sigma, z, lengths, deltas)
+    return GeneratedBatch(log_a, means, eps, states, x, z)
 
 
-def sample_one(key: jax.Array, gen: GeneratorParams, num_timesteps: int) -> GeneratedBatch:
+def sample_one(key: jax.Array, gen: GeneratorParams, num_timesteps: int, *, deltas: int = 0) -> GeneratedBatch:
     """Draw :math:`\\theta \\sim P(\\theta \\mid \\hat\\alpha)`, then one sequence of ``num_timesteps``
-    frames (a :class:`GeneratedBatch` without the leading axis)."""
-    out = sample_batch(key, gen, 1, int(num_timesteps))
+    frames (a :class:`GeneratedBatch` without the leading axis; trajectories with ``deltas``)."""
+    out = sample_batch(key, gen, 1, int(num_timesteps), deltas=int(deltas))
     return jax.tree_util.tree_map(lambda a: a[0], out)
 
 
-sample_batch = jax.jit(_sample, static_argnames=("num_sequences", "num_timesteps"))
-"""``sample_batch(key, gen, num_sequences, num_timesteps) -> GeneratedBatch``: independent draws,
-a fresh :math:`\\theta_n` for every sequence, leading axis ``N``; jitted once at import."""
+sample_batch = jax.jit(_sample, static_argnames=("num_sequences", "num_timesteps", "deltas", "noise"))
+"""``sample_batch(key, gen, num_sequences, num_timesteps, *, deltas=0, lengths=None, noise=True) -> GeneratedBatch``:
+independent draws, a fresh :math:`\\theta_n` for every sequence, leading axis ``N``; jitted once at import.
+
+With ``deltas`` (1 or 2; ``gen`` then has ``(deltas + 1) D`` feature columns) the frames are the
+static trajectories along the state paths (:func:`trajectory_frames`) of ``lengths (N,)`` frames
+each (default ``num_timesteps``; 0 past them), from the same uniform draw (its frame-noise slice
+holds the ``(N, T, D)`` trajectory noise :math:`z`, zero with ``noise=False``: the
+maximum-likelihood trajectories). Without ``deltas`` the draws are those of earlier versions."""
 
 
 SAMPLE_BUCKETS = (1, 2, 4, 8, 16)

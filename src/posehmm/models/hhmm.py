@@ -418,6 +418,9 @@ class AdversarialHHMM(HHMM):
         dtype: computation dtype.
         **config: fields of :class:`~posehmm.learn.empirical_bayes.EBConfig` (the HHMM-M start and
             the adaptation, ``seed`` included) and of :class:`~posehmm.learn.adversarial.AdversarialConfig`.
+            ``deltas`` (an EBConfig field) fits the HHMM-M start on dynamic features and has the
+            generator draw static trajectories (``AdversarialConfig.deltas``; the ``pathwise``
+            estimator only); sampling and reconstruction are HHMM's, by maximum-likelihood trajectory.
 
     After ``fit``, ``info.details`` is the :class:`~posehmm.learn.adversarial.AdversarialInfo` and the
     per-epoch history is in ``extra`` (saved with the model).
@@ -427,13 +430,12 @@ class AdversarialHHMM(HHMM):
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
         from ..configs.adversarial import AdversarialConfig
 
-        adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - {"discriminator", "epochs", "centre", "scale_floor"}
+        shared = {"discriminator", "epochs", "centre", "scale_floor", "deltas"}     # EBConfig's, or arguments
+        adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - shared
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
-        AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1),
-                          **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
         super().__init__(num_states, dtype=dtype, **config)
-        if self.config.deltas:
-            raise InvalidValueError("deltas: not available for hhmm-a yet (dynamic features are for hmm and hhmm-m)")
+        AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1), deltas=self.config.deltas,
+                          **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
                                     "has none (fit an HHMM with tie_means instead)")
@@ -461,6 +463,9 @@ class AdversarialHHMM(HHMM):
                                         f"scale_floor={self.config.scale_floor}: the start must see the same transform")
             if init.num_states != q:
                 raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
+            if init.config.deltas != self.config.deltas:
+                raise InvalidValueError(f"init has deltas={init.config.deltas} but this model deltas="
+                                        f"{self.config.deltas}: the start must model the same features")
         if not (self.resume and ckpt is not None and ckpt.exists()):
             if init is None:
                 init = HHMM(num_states=q, dtype=self.dtype,
@@ -477,10 +482,19 @@ class AdversarialHHMM(HHMM):
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,
                                       progress=progress, centre=self.config.centre,
                                       scale_floor=self.config.scale_floor if self.config.centre else 0.0,
-                                      **self.adversarial_options)
+                                      deltas=self.config.deltas, **self.adversarial_options)
         self.hyper = _checked_hyper(hyper)
         self.tied_means = None
         self.train_theta = None
+        self.trajectory_scale = self.trajectory_gv = None
+        if self.config.deltas:      # the samples' calibrations, under the learned prior's mean
+            statics = check_sequences(sequences)
+            if self.config.centre:
+                statics = [self.transform.forward(s)[0] for s in statics]
+            pt = self.prior_theta()
+            self.trajectory_gv = training_global_variance(statics)
+            self.trajectory_scale = fit_trajectory_scale(self.hyper.initial_probs, pt.transition_matrix, pt.means,
+                                                         self.hyper.log_sigma, statics, self.config.deltas)
         self.info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
                             time.perf_counter() - t0, info)
         self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in LOSS_FIELDS}

@@ -23,6 +23,17 @@ Generator gradient estimators (``estimator=``), all unbiased for :math:`\\nabla_
   through the discriminator, :math:`\\partial L/\\partial x_t` (§4.5), for :math:`\\mu_0, \\tau, \\kappa`;
   :math:`\\eta` and :math:`\\pi` keep the score function.
 
+On trajectories (``deltas=1`` or ``2``, the HTS dynamic features of :mod:`posehmm.models.dynamic`):
+the generator's states model ``[static, delta(, delta-delta)]`` features, and a generated sequence
+is the static trajectory along its state path, :math:`c = \\bar c(\\mu_n, \\sigma) + L^{-T} z`
+(the maximum-likelihood trajectory plus a draw from its covariance,
+:func:`posehmm.learn.generator.path_frames`), which the discriminator compares with the real static
+motion. Only ``"pathwise"`` is valid there: :math:`\\mu_0, \\tau, \\kappa` get the reverse-mode
+gradient through the banded solve (:func:`trajectory_cotangents`), :math:`\\eta` the Dirichlet
+score of :math:`A_n` and :math:`\\pi` the score of the first state; ``"score"`` and ``"reparam"``
+need the frame-wise emission score :math:`\\nabla\\log P(X\\mid\\theta,\\hat\\theta)` of an HMM,
+which a trajectory's density given its path is not, and are refused.
+
 Training follows the §3.2 schedule (defaults of
 :class:`~posehmm.configs.adversarial.AdversarialConfig`): learning rate 5e-2, decayed x0.9 every 10
 epochs, log-scale parameters at lr/10, momentum 0.1 (C20's ``a = 0.9``), element-wise clipping at
@@ -52,7 +63,8 @@ from .algorithm import Trainer, anchor_and_freeze, init, init_discriminator, ste
 from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION
 from .diagnostics import epoch_diagnostics, velocity_log_spectrum
 from .discriminators import DISCRIMINATORS_BY_NAME, get_discriminator
-from .estimators import generator_gradient, generator_gradients, generator_losses, gradient_variance
+from .estimators import (generator_gradient, generator_gradients, generator_losses, gradient_variance,
+                         trajectory_cotangents)
 from .loop import fit_adversarial
 from .state import DIAGNOSTIC_FIELDS, HISTORY_FIELDS, LOSS_FIELDS, AdversarialInfo, AdvState, Batch, State, StepInfo
 from .view import discriminator_view, draw_generated, moving_average, standardise_batch, state_mean_path
@@ -75,6 +87,7 @@ __all__ = [
     "generator_gradients",
     "generator_losses",
     "gradient_variance",
+    "trajectory_cotangents",
     "init_discriminator",
     "HISTORY_FIELDS",
     "LOSS_FIELDS",

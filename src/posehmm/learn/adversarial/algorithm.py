@@ -40,12 +40,22 @@ def init_discriminator(key: jax.Array, gen: GeneratorParams, x, mask, cfg: Adver
     weights from ``key``."""
     def sample_fake(k):
         m = jnp.asarray(mask, bool)
-        drawn = draw_generated(k, gen, m)
-        fake = discriminator_view(state_mean_path(drawn, m) if cfg.compare == "mean_path" else drawn.x, m,
-                                  centre=cfg.centre, scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
+        drawn = _draw(k, gen, m, cfg)
+        fake = discriminator_view(drawn.x, m, centre=cfg.centre, scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
         return np.asarray(fake), mask
 
     return get_discriminator(cfg.discriminator).init(key, (x, mask), sample_fake, cfg, seed=seed)
+
+
+def _draw(key, gen: GeneratorParams, mask, cfg: AdversarialConfig):
+    """Generated sequences for the real lengths of ``mask``, as ``cfg.compare`` has the
+    discriminator judge them: sampled frames (trajectories with ``cfg.deltas``), or the state-mean
+    path (the noise-free maximum-likelihood trajectories with ``cfg.deltas``)."""
+    mean_path = cfg.compare == "mean_path"
+    drawn = draw_generated(key, gen, mask, deltas=cfg.deltas, noise=not mean_path)
+    if mean_path and not cfg.deltas:
+        drawn = drawn._replace(x=state_mean_path(drawn, mask))
+    return drawn
 
 
 def init(generator: GeneratorParams, discriminator, *, cfg: AdversarialConfig, steps_per_epoch: int) -> State:
@@ -89,9 +99,7 @@ def step(key: jax.Array, state: State, batch: Batch, start: GeneratorParams, *, 
     b = mr.shape[0]
     # Fresh generated sequences for both players in one draw (paired with the real lengths): the
     # first half for the discriminator step, the second for the generator step.
-    both = draw_generated(key, state.generator, jnp.concatenate([mr, mr], axis=0))
-    if cfg.compare == "mean_path":
-        both = both._replace(x=state_mean_path(both, jnp.concatenate([mr, mr], axis=0)))
+    both = _draw(key, state.generator, jnp.concatenate([mr, mr], axis=0), cfg)
     fake_d = jax.tree_util.tree_map(lambda a: a[:b], both)
     fake = jax.tree_util.tree_map(lambda a: a[b:], both)
     xd = discriminator_view(fake_d.x, mr, centre=cfg.centre, scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
@@ -105,7 +113,7 @@ def step(key: jax.Array, state: State, batch: Batch, start: GeneratorParams, *, 
                                   with_grad=cfg.estimator == "pathwise", centre=cfg.centre,
                                   scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
     g_grads, valid = generator_gradient(state.generator, fake, mr, losses, gx, estimator=cfg.estimator,
-                                        mean_path=cfg.compare == "mean_path")
+                                        mean_path=cfg.compare == "mean_path", deltas=cfg.deltas)
     g_grads = anchor_and_freeze(g_grads, state.generator, start, cfg)
     with jax.numpy_dtype_promotion("standard"):
         upd, g_opt_state = generator_optimizer(cfg, steps_per_epoch).update(

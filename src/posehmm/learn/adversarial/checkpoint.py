@@ -4,7 +4,8 @@ One ``.npz`` file (written atomically, no pickles): ``leaf_0000`` ... the leaves
 :class:`~posehmm.learn.adversarial.state.State` in ``jax.tree_util.tree_leaves`` order,
 ``history_<field>`` the per-epoch history, ``start_<field>`` the generator the run started from
 (the anchor's target and the diagnostics' reference) and ``meta``, a JSON string: format, version,
-the configuration (:meth:`~posehmm.configs.adversarial.AdversarialConfig.resume_key`), seed, a
+the configuration (:meth:`~posehmm.configs.adversarial.AdversarialConfig.resume_key`, ``deltas``
+included; a file written before that option had none and counts as ``deltas=0``), seed, a
 fingerprint of the data, dtype, sizes and the number of epochs done. A file is restored into a
 template state of the run's configuration (:func:`template_state`), leaf by leaf, checking every
 shape and dtype.
@@ -130,6 +131,9 @@ def load_checkpoint(path: Path, template: State, meta: dict) -> tuple[State, dic
             if saved.get("format") != CHECKPOINT_FORMAT or saved.get("version") != CHECKPOINT_VERSION:
                 raise ModelFileError(f"{path}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} file "
                                      f"(format {_short(saved.get('format'))}, version {_short(saved.get('version'))})")
+            config = saved.get("config")
+            if isinstance(config, dict) and "deltas" not in config:
+                saved["config"] = {**config, "deltas": 0}   # written before the deltas option: frame-wise
             for k in RESUME_KEYS:
                 if saved.get(k) != meta[k]:
                     raise InvalidValueError(f"{path}: cannot resume: the checkpoint's {k} ({_short(saved.get(k))}) "

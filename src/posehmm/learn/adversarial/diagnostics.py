@@ -37,14 +37,15 @@ def _moments(x, mask):
     return mean, var, vel
 
 
-@partial(jax.jit, static_argnames=("centre", "scale_floor"))
+@partial(jax.jit, static_argnames=("centre", "scale_floor", "deltas"))
 def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real, m_real, *,
-                      centre: bool = False, scale_floor: float = 0.0) -> tuple[dict, jax.Array]:
+                      centre: bool = False, scale_floor: float = 0.0, deltas: int = 0) -> tuple[dict, jax.Array]:
     """How far the generator has moved and how its samples compare with the real data.
 
     Draws one generated sequence per real one (same lengths, sampled frames, with the per-sequence
     transform applied but not the discriminator's ``smoothing`` or ``mean_path`` view: these
-    describe the generator's output) and returns ``(stats, spectrum)``:
+    describe the generator's output; with ``deltas`` the static trajectories) and returns
+    ``(stats, spectrum)``:
 
     * ``shift_prior_means``: RMS of :math:`(\\mu_0 - \\mu_0^{start}) / s_0^{start}`;
     * ``shift_prior_log_scale``, ``shift_log_concentration``, ``shift_log_sigma``: RMS change of
@@ -62,7 +63,7 @@ def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real,
 
     and ``spectrum``, the generated sequences' ``(F,)`` velocity log spectrum.
     """
-    fake = standardise_batch(draw_generated(key, gen, m_real).x, m_real, centre, scale_floor)
+    fake = standardise_batch(draw_generated(key, gen, m_real, deltas=deltas).x, m_real, centre, scale_floor)
     s0 = jnp.exp(start.prior_log_scale)
     rms = lambda a: jnp.sqrt(jnp.mean(a ** 2))  # noqa: E731
     mr, vr, velr = _moments(x_real, m_real)

@@ -19,11 +19,12 @@ from ...configs.adversarial import ESTIMATORS
 from ...errors import InvalidValueError
 from ...hmm.gradients import loglik_grad, softmax_logit_grad
 from ..discriminator import Discriminator, average_finite
-from ..generator import GeneratedBatch, GeneratorParams, prior_score, sequence_hmm
+from ..generator import GeneratedBatch, GeneratorParams, path_frames, prior_score, sequence_hmm
 from .discriminators import get_discriminator
 from .view import discriminator_view, draw_generated
 
-__all__ = ["generator_losses", "generator_gradient", "generator_gradients", "gradient_variance"]
+__all__ = ["generator_losses", "generator_gradient", "generator_gradients", "trajectory_cotangents",
+           "gradient_variance"]
 
 
 def _loss_from_logit(logit, generator_loss: str):
@@ -65,6 +66,22 @@ def _sample_terms(gen: GeneratorParams, log_a, means, x, mask):
     return prior_score(gen, log_a, means), g_logits, g.log_sigma, g.means
 
 
+def trajectory_cotangents(gen: GeneratorParams, batch: GeneratedBatch, mask, dloss_dx, order: int):
+    """Per-sample :math:`\\partial L/\\partial\\mu_n` and :math:`\\partial L/\\partial\\kappa`
+    (``(N, Q, K D)`` each) of generated trajectories (``deltas = order``): the frames
+    :math:`c_n = \\bar c(\\mu_n, \\sigma) + L(\\sigma)^{-T} z_n` along the drawn paths
+    (:func:`~posehmm.learn.generator.path_frames`) differentiated by reverse mode through the banded
+    solve, for the cotangents ``dloss_dx (N, T, D)`` (0 outside ``mask``)."""
+    lengths = jnp.sum(jnp.asarray(mask, bool), axis=1).astype(jnp.int32)
+    gx = jnp.where(mask[..., None], dloss_dx, jnp.zeros_like(dloss_dx))
+
+    def one(states, means, z, length, g):
+        _, vjp = jax.vjp(lambda mu, ls: path_frames(states, mu, ls, z, length, order), means, gen.log_sigma)
+        return vjp(g)
+
+    return jax.vmap(one)(batch.states, batch.means, batch.trajectory_noise, lengths, gx)
+
+
 def _leave_one_out(losses, valid):
     dtype = losses.dtype
     v = valid.astype(dtype)
@@ -79,7 +96,7 @@ def _batch_rows(a, n):
 
 
 def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses, dloss_dx=None, *,
-                       estimator: str = "pathwise", valid=None, mean_path: bool = False
+                       estimator: str = "pathwise", valid=None, mean_path: bool = False, deltas: int = 0
                        ) -> tuple[GeneratorParams, jax.Array]:
     """Monte Carlo estimate of :math:`\\nabla_\\alpha \\mathbb E_{\\theta, X \\sim G_\\alpha}[L(X)]` from one batch.
 
@@ -93,6 +110,8 @@ def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses
         valid: optional ``(N,)`` bool: samples to use at all (default all), e.g. to leave out
             filler sequences of a partial batch.
         mean_path: the loss was computed on the state-mean path (:func:`generator_gradients`).
+        deltas: the generator's dynamic windows; with ``deltas > 0`` ``batch.x`` are static
+            trajectories and only ``"pathwise"`` is valid (:func:`generator_gradients`).
 
     Returns:
         ``(grad, valid)``: a :class:`~posehmm.learn.generator.GeneratorParams` gradient (mean over
@@ -100,26 +119,40 @@ def generator_gradient(gen: GeneratorParams, batch: GeneratedBatch, mask, losses
         loss or gradient is left out of both the mean and the others' baselines.
     """
     return generator_gradients(gen, batch, mask, losses, dloss_dx, estimators=(estimator,),
-                               valid=valid, mean_path=mean_path)[estimator]
+                               valid=valid, mean_path=mean_path, deltas=deltas)[estimator]
 
 
 def generator_gradients(gen: GeneratorParams, batch: GeneratedBatch, mask, losses, dloss_dx=None, *,
-                        estimators: tuple[str, ...] = ESTIMATORS, valid=None, mean_path: bool = False) -> dict:
+                        estimators: tuple[str, ...] = ESTIMATORS, valid=None, mean_path: bool = False,
+                        deltas: int = 0) -> dict:
     """:func:`generator_gradient` for several estimators on the same draws, sharing the per-sample
     HMM gradients: ``{estimator: (grad, valid)}``.
 
     With ``mean_path`` the loss was computed on ``batch.x`` = the state-mean path
     :math:`\\mu_{z_t}` (a function of :math:`\\theta` and :math:`Z` only): :math:`\\pi` then gets
-    the score of the initial state, :math:`e_{z_1} - \\pi`, and :math:`\\sigma` nothing."""
+    the score of the initial state, :math:`e_{z_1} - \\pi`, and :math:`\\sigma` nothing.
+
+    With ``deltas > 0`` ``batch.x`` are the static trajectories along the drawn paths (from
+    ``batch.trajectory_noise``; noise-free ones for ``mean_path``), and only ``"pathwise"`` is
+    valid: :math:`\\mu_0, \\tau, \\kappa` get the exact reverse-mode gradient through the banded
+    solve (:func:`trajectory_cotangents`); :math:`\\eta` the Dirichlet score of :math:`A_n` and
+    :math:`\\pi` the score of the initial state, :math:`e_{z_1} - \\pi`, which is all the path's
+    law owes to them (the trajectory given the path involves neither)."""
     for estimator in estimators:
         if estimator not in ESTIMATORS:
             raise InvalidValueError(f"estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
                                     f"got {estimator!r}")
         if estimator == "pathwise" and dloss_dx is None:
             raise InvalidValueError("estimator='pathwise' needs dloss_dx (the loss gradient w.r.t. the frames)")
+        if deltas and estimator != "pathwise":
+            raise InvalidValueError(f"estimator={estimator!r} is not available with deltas={deltas}: it uses the "
+                                    "frame-wise HMM emission score, and a trajectory's density given its state path "
+                                    "is not the product of per-frame emissions; use estimator='pathwise'")
     n = losses.shape[0]
     dtype = losses.dtype
     mask = jnp.asarray(mask, bool)
+    if deltas:
+        return {"pathwise": _trajectory_pathwise(gen, batch, mask, losses, dloss_dx, valid, int(deltas))}
     prior, g_logits, g_kappa, g_mu = jax.vmap(_sample_terms, in_axes=(None, 0, 0, 0, 0))(
         gen, batch.log_transition, batch.means, batch.x, mask)
     if mean_path:
@@ -161,35 +194,62 @@ def generator_gradients(gen: GeneratorParams, batch: GeneratedBatch, mask, losse
     return out
 
 
-@partial(jax.jit, static_argnames=("kind", "estimators", "generator_loss", "num_repeats"))
-def _repeat_gradients(key, gen, disc, mask, kind, estimators, generator_loss, num_repeats):
+def _trajectory_pathwise(gen: GeneratorParams, batch: GeneratedBatch, mask, losses, dloss_dx, valid, order: int):
+    """The ``"pathwise"`` estimate for trajectories (:func:`generator_gradients` with ``deltas``)."""
+    if batch.trajectory_noise is None:
+        raise InvalidValueError("deltas > 0 needs a batch of trajectories (sample_batch(..., deltas=...))")
+    n = losses.shape[0]
+    dtype = losses.dtype
+    q = gen.prior_means.shape[0]
+    prior = jax.vmap(prior_score, in_axes=(None, 0, 0))(gen, batch.log_transition, batch.means)
+    g_logits = jax.nn.one_hot(batch.states[:, 0], q, dtype=dtype) - jax.nn.softmax(gen.initial_logits)[None]
+    dmu, dkappa = trajectory_cotangents(gen, batch, mask, dloss_dx, order)
+    use = jnp.isfinite(losses)
+    if valid is not None:
+        use = use & jnp.asarray(valid, bool)
+    for leaf in (prior.log_concentration, dloss_dx, dmu, dkappa):
+        use = use & _batch_rows(leaf, n)
+    centred = jnp.where(use, losses - _leave_one_out(losses, use), jnp.zeros_like(losses))
+
+    def w(a):
+        return centred.reshape((n,) + (1,) * (a.ndim - 1)) * a
+
+    s0 = jnp.exp(gen.prior_log_scale)
+    per_sample = GeneratorParams(w(g_logits), dkappa, w(prior.log_concentration), dmu, dmu * s0 * batch.mean_noise)
+    return average_finite(per_sample, use)
+
+
+@partial(jax.jit, static_argnames=("kind", "estimators", "generator_loss", "num_repeats", "deltas"))
+def _repeat_gradients(key, gen, disc, mask, kind, estimators, generator_loss, num_repeats, deltas=0):
     def one(k):
-        fake = draw_generated(k, gen, mask)
+        fake = draw_generated(k, gen, mask, deltas=deltas)
         losses, gx = generator_losses(kind, disc, fake.x, mask, generator_loss=generator_loss,
                                       with_grad="pathwise" in estimators)
-        out = generator_gradients(gen, fake, mask, losses, gx, estimators=estimators)
+        out = generator_gradients(gen, fake, mask, losses, gx, estimators=estimators, deltas=deltas)
         return {e: out[e][0] for e in estimators}
 
     return jax.lax.map(one, jax.random.split(key, num_repeats))
 
 
 def gradient_variance(key: jax.Array, gen: GeneratorParams, disc, mask, *, discriminator: str = "hmm",
-                      estimators=ESTIMATORS, generator_loss: str = "nonsaturating",
-                      num_repeats: int = 256) -> dict:
+                      estimators=None, generator_loss: str = "nonsaturating",
+                      num_repeats: int = 256, deltas: int = 0) -> dict:
     """Variance of each estimator's minibatch gradient, for a fixed generator and discriminator
     (``disc``, of kind ``discriminator``).
 
     Every repeat draws a fresh batch of ``N = mask.shape[0]`` generated sequences (lengths from
-    ``mask (N, T)``); all estimators see the same draws.
+    ``mask (N, T)``); all estimators see the same draws. ``estimators`` defaults to all of
+    :data:`~posehmm.configs.adversarial.ESTIMATORS`, or ``("pathwise",)`` with ``deltas``
+    (trajectories; the only valid one there).
 
     Returns:
         ``{estimator: {field: mean over entries of the variance across repeats}}``, plus
         ``{estimator: {field + "_mean": mean over entries of |mean gradient|}}`` for scale.
     """
     mask = jnp.asarray(mask, bool)
-    estimators = tuple(estimators)
+    estimators = tuple(estimators) if estimators is not None else (("pathwise",) if deltas else ESTIMATORS)
     grads = _repeat_gradients(key, gen, disc, mask, get_discriminator(discriminator), estimators, generator_loss,
-                              int(num_repeats))
+                              int(num_repeats), int(deltas))
     out = {}
     for est in estimators:
         row = {}

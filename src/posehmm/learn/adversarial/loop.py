@@ -52,13 +52,32 @@ def _as_batch(sequences, mask, dtype):
     return np.ascontiguousarray(x, dtype=dtype), m
 
 
-def _init_from_hhmm_m(x, m, num_states, seed, dtype):
+def _training_features(seqs, order: int) -> list[np.ndarray]:
+    """``(T_n - 2H, (order + 1) D)`` dynamic features ``[static | delta | delta-delta]`` of fully
+    observed sequences, where every window fits (as ``HHMM(deltas=order).fit`` trains on)."""
+    from ...hmm import trajectory as tr
+
+    windows = tr.delta_windows(order)
+    h = max(len(w) // 2 for w in windows)
+    out = []
+    for s in seqs:
+        feats = np.asarray(jax.vmap(lambda c: tr.dynamic_features(c, windows), in_axes=1, out_axes=2)(
+            jnp.asarray(s)))                                           # (K, T, D)
+        out.append(np.concatenate(list(feats), axis=1)[h: s.shape[0] - h])
+    return out
+
+
+def _init_from_hhmm_m(x, m, num_states, seed, dtype, deltas: int = 0):
     """HHMM-M (Algorithm 1, :mod:`posehmm.learn.empirical_bayes`) with its defaults: the §3.2 start
-    (on the already transformed sequences, when the transform is on)."""
+    (on the already transformed sequences, when the transform is on; on their dynamic features
+    with ``deltas``)."""
     from ..empirical_bayes import EBConfig, fit_empirical_bayes
 
     seqs = [x[n][m[n]] for n in range(x.shape[0])]
-    (hyper, _), _ = fit_empirical_bayes(seqs, EBConfig(num_states=num_states, seed=int(seed)), dtype=dtype)
+    if deltas:
+        seqs = _training_features(seqs, deltas)
+    (hyper, _), _ = fit_empirical_bayes(seqs, EBConfig(num_states=num_states, seed=int(seed), deltas=int(deltas)),
+                                        dtype=dtype)
     return hyper
 
 
@@ -95,7 +114,8 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
         sequences: list of ``(T_n, D)`` arrays, or a padded ``(N, T, D)`` array with ``mask``.
         init_hyper: starting :class:`~posehmm.params.HHMMHyper` (e.g. the HHMM-M solution);
             ``None`` runs HHMM-M (:mod:`posehmm.learn.empirical_bayes`) with ``num_states`` (not
-            needed when resuming from a checkpoint, which holds every value).
+            needed when resuming from a checkpoint, which holds every value). With ``deltas`` its
+            emissions have ``(deltas + 1) D`` features (an ``HHMM(deltas=...)`` fit).
         seed: seeds every random draw (sampling, minibatch order, initialisation).
         mask: ``(N, T)`` bool for a padded array (right-padded).
         num_states: ``Q`` when ``init_hyper`` is None.
@@ -110,7 +130,9 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
             :meth:`AdversarialInfo.history`).
         progress: show a progress bar (:func:`posehmm._progress.progress_bar`) with D/G losses and D accuracies.
         **config: any other :class:`~posehmm.configs.adversarial.AdversarialConfig` field
-            (``estimator``, ``learning_rate``, ...).
+            (``estimator``, ``learning_rate``, ``deltas``, ...). With ``deltas`` the sequences stay
+            static ``(T, D)``: the generator draws static trajectories and the discriminator
+            compares them with the real motion.
 
     Returns:
         ``(hyper, info)``: the learned :class:`~posehmm.params.HHMMHyper` and
@@ -138,18 +160,26 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     x, m = _as_batch(sequences, mask, np.dtype(dtype))
     x = np.asarray(standardise_batch(jnp.asarray(x), jnp.asarray(m), cfg.centre, cfg.scale_floor))
     n, t_max, d = x.shape
+    if cfg.deltas and np.any(m.sum(axis=1) < 3):
+        raise InvalidValueError("fit_adversarial: with deltas every sequence needs at least 3 frames")
+    d_feat = d * (cfg.deltas + 1)        # the generator's emission features ([static | delta ...] with deltas)
     if saved is not None and num_states is not None and isinstance(saved.get("num_states"), int) \
             and int(num_states) != saved["num_states"]:
         raise InvalidValueError(f"{ckpt}: the checkpoint has Q={saved['num_states']} states but num_states="
                                 f"{num_states} was asked for; resume with the same number of states")
     if init_hyper is None:
         if saved is not None and isinstance(saved.get("num_states"), int):
-            init_hyper = _placeholder_hyper(saved["num_states"], d, dtype)   # values come from the checkpoint
+            init_hyper = _placeholder_hyper(saved["num_states"], d_feat, dtype)   # values come from the checkpoint
         elif num_states is None or int(num_states) < 1:
             raise InvalidValueError("fit_adversarial: give init_hyper or num_states >= 1")
         else:
-            init_hyper = _init_from_hhmm_m(x, m, int(num_states), seed, dtype)
-    check_hyper("init_hyper", init_hyper, d)
+            init_hyper = _init_from_hhmm_m(x, m, int(num_states), seed, dtype, cfg.deltas)
+    hyper_dim = int(np.shape(init_hyper.prior_means)[-1])
+    if hyper_dim != d_feat and hyper_dim % d == 0 and hyper_dim // d - 1 in (0, 1, 2):
+        raise ShapeError(f"init_hyper has {hyper_dim} emission features: a deltas={hyper_dim // d - 1} model of the "
+                         f"{d} channels, but this run has deltas={cfg.deltas} ({d_feat} features); fit the start with "
+                         f"the same deltas")
+    check_hyper("init_hyper", init_hyper, d_feat)
     gen = to_unconstrained(jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), init_hyper))
 
     b = min(cfg.batch_size, n)
@@ -191,7 +221,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
                 infos.append(info)
             row = _epoch_row(infos)
             stats, spectrum = epoch_diagnostics(state.generator, gen_start, k_diag, x_dev, m_dev, centre=cfg.centre,
-                                                scale_floor=float(cfg.scale_floor))
+                                                scale_floor=float(cfg.scale_floor), deltas=cfg.deltas)
             row.update({k: float(v) for k, v in jax.device_get(stats).items()})
             for k in HISTORY_FIELDS:
                 history[k].append(row[k])

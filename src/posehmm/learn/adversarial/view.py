@@ -54,11 +54,19 @@ def state_mean_path(batch: GeneratedBatch, mask) -> jax.Array:
     return jnp.where(mask[..., None], path, jnp.zeros_like(path))
 
 
-def draw_generated(key: jax.Array, gen: GeneratorParams, mask) -> GeneratedBatch:
+def draw_generated(key: jax.Array, gen: GeneratorParams, mask, *, deltas: int = 0,
+                   noise: bool = True) -> GeneratedBatch:
     """``N = mask.shape[0]`` fresh sequences from the generator, of ``T = mask.shape[1]`` frames
     (:func:`~posehmm.learn.generator.sample_batch`), with the frames outside ``mask (N, T)`` set to 0:
-    generated sequences paired with real lengths, padded as real batches are."""
+    generated sequences paired with real lengths, padded as real batches are.
+
+    With ``deltas`` the frames are static trajectories along the state paths, each solved over
+    its real length (``noise=False``: the noise-free maximum-likelihood trajectories)."""
     n, t = mask.shape
-    fake = sample_batch(key, gen, n, t)
+    if deltas:
+        lengths = jnp.sum(jnp.asarray(mask, bool), axis=1).astype(jnp.int32)
+        fake = sample_batch(key, gen, n, t, deltas=int(deltas), lengths=lengths, noise=bool(noise))
+    else:
+        fake = sample_batch(key, gen, n, t)
     x = jnp.where(mask[..., None], fake.x, jnp.zeros_like(fake.x))  # padding is zeros, never garbage
     return fake._replace(x=x)
