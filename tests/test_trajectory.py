@@ -125,3 +125,46 @@ def test_gradients_flow_through_the_banded_solve():
         e[idx] = eps
         fd[idx] = (loss(jnp.asarray(m + e)) - loss(jnp.asarray(m - e))) / (2 * eps)
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("windows", [tr.delta_windows(0), tr.delta_windows(1), tr.delta_windows(2),
+                                     ((1.0,), (-1.0, 1.0, 0.0), (0.25, -0.5, 0.0, 0.5, -0.25))])
+def test_inverse_diagonal_is_the_diagonal_of_the_dense_inverse(windows):
+    p, m, observed, y = problem(5, 19, windows, missing=0.4)
+    a, _ = dense_system(p, m, windows)
+    traj = tr.ml_trajectory(jnp.asarray(p), jnp.asarray(m), windows)
+    np.testing.assert_allclose(np.asarray(tr.inverse_diagonal(traj.chol)), np.diag(np.linalg.inv(a)), rtol=1e-10)
+    # conditioned: the hidden entries' variances are those of the restricted system, the fixed ones' 1
+    traj = tr.ml_trajectory(jnp.asarray(p), jnp.asarray(m), windows, jnp.asarray(observed), jnp.asarray(y))
+    var = np.asarray(tr.inverse_diagonal(traj.chol))
+    h = ~observed
+    np.testing.assert_allclose(var[h], np.diag(np.linalg.inv(a[np.ix_(h, h)])), rtol=1e-10)
+    np.testing.assert_allclose(var[observed], 1.0, rtol=1e-12)
+
+
+def test_batched_channels_match_one_channel_at_a_time():
+    """Trailing axes are independent channels: (T, 3, 2) at once equals each (T,) channel alone, for the
+    fused factorisation, the band route, both triangular solves and the inverse diagonal."""
+    windows = tr.delta_windows(2)
+    probs = [problem(10 + i, 13, windows, missing=0.3) for i in range(6)]
+    p = np.stack([q[0] for q in probs], -1).reshape(3, 13, 3, 2)
+    m = np.stack([q[1] for q in probs], -1).reshape(3, 13, 3, 2)
+    obs = np.stack([q[2] for q in probs], -1).reshape(13, 3, 2)
+    y = np.stack([q[3] for q in probs], -1).reshape(13, 3, 2)
+    traj = tr.ml_trajectory(jnp.asarray(p), jnp.asarray(m), windows, jnp.asarray(obs), jnp.asarray(y))
+    band, b = tr.condition_on_observed(*tr.band_system(jnp.asarray(p), jnp.asarray(m), windows), jnp.asarray(obs),
+                                       jnp.asarray(y))
+    chol, z = tr.cholesky_solve_lower(band, b)
+    np.testing.assert_allclose(np.asarray(chol), np.asarray(traj.chol), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(tr.solve_lower(chol, b)), np.asarray(z), rtol=1e-12, atol=1e-12)
+    var = np.asarray(tr.inverse_diagonal(traj.chol))
+    for i, j in np.ndindex(3, 2):
+        one = tr.ml_trajectory(jnp.asarray(p[:, :, i, j]), jnp.asarray(m[:, :, i, j]), windows,
+                               jnp.asarray(obs[:, i, j]), jnp.asarray(y[:, i, j]))
+        np.testing.assert_allclose(np.asarray(traj.mean[:, i, j]), np.asarray(one.mean), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(var[:, i, j], np.asarray(tr.inverse_diagonal(one.chol)), rtol=1e-12)
+        a, bb = dense_system(p[:, :, i, j], m[:, :, i, j], windows)
+        h, o = ~obs[:, i, j], obs[:, i, j]
+        want = y[:, i, j].copy()
+        want[h] = np.linalg.solve(a[np.ix_(h, h)], bb[h] - a[np.ix_(h, o)] @ y[o, i, j])
+        np.testing.assert_allclose(np.asarray(traj.mean[:, i, j]), want, rtol=1e-10, atol=1e-10)

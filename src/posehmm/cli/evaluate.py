@@ -31,7 +31,8 @@ def register(sub) -> None:
                    help="which frames of each test window are hidden (default first-half; --frames is an old "
                         "spelling)")
     r.add_argument("--plot", metavar="OUT", help="also draw true vs imputed traces of the hidden channels, the "
-                                                "hidden span shaded, for the first test sequences (.png/.pdf/.svg)")
+                                                "hidden span shaded and the imputation's ±2 std posterior band "
+                                                "(HMM-family models), for the first test sequences (.png/.pdf/.svg)")
     r.add_argument("--animate", metavar="OUT", help="also animate the first test sequence: truth beside the "
                                                    "reconstruction, the imputed part in orange (.gif/.mp4/.png)")
     r.set_defaults(func=run_reconstruction, x64=True)
@@ -101,12 +102,17 @@ def run_reconstruction(args) -> int:
 
 
 def _draw(args, model, pipeline, triplets, idx) -> None:
+    import numpy as np
+
     from ..data.io import skeleton_from_record
     from ..viz.reconstruction import plot_reconstruction
 
     if args.plot:
-        plot_reconstruction(triplets, args.plot, channel_names=pipeline.feature_names, frame_rate=pipeline.frame_rate,
-                            titles=[f"window {i}" for i in range(len(triplets))])
+        stds = None
+        if callable(getattr(model, "reconstruct_std", None)):      # the HMM family: the posterior band
+            stds = [model.reconstruct_std(np.where(h, 0.0, t), ~h) for t, _, h in triplets]
+        plot_reconstruction(triplets, args.plot, stds=stds, channel_names=pipeline.feature_names,
+                            frame_rate=pipeline.frame_rate, titles=[f"window {i}" for i in range(len(triplets))])
     if args.animate:
         from ..errors import InvalidValueError
         from ..viz.reconstruction import animate_reconstruction

@@ -1,6 +1,6 @@
 """Pictures of a missing-body-part reconstruction: true and imputed traces with the hidden span
-shaded (:func:`plot_reconstruction`), and the truth beside the reconstruction as stick figures
-(:func:`animate_reconstruction`).
+shaded and, where the model gives one, the imputation's posterior band (:func:`plot_reconstruction`),
+and the truth beside the reconstruction as stick figures (:func:`animate_reconstruction`).
 
 Matplotlib is imported inside the function (Agg canvas, no pyplot state); the file is written
 atomically. ``.png`` is raster, ``.pdf``/``.svg`` vector.
@@ -21,16 +21,19 @@ __all__ = ["plot_reconstruction", "animate_reconstruction", "FIGURE_FORMATS"]
 FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
 
-def plot_reconstruction(triplets, out, *, channel_names: Sequence[str] | None = None,
+def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str] | None = None,
                         titles: Sequence[str] | None = None, frame_rate: float | None = None,
                         max_sequences: int = 4, max_channels: int = 6, dpi: int = 150) -> Path:
     """One row per test sequence, one column per hidden channel: true (black) and imputed (orange)
-    traces, the hidden frames shaded.
+    traces, the hidden frames shaded, and (with ``stds``) the imputation's posterior band
+    ``pred ± 2 std`` filled in light orange.
 
     Args:
         triplets: ``(true, pred, hidden)`` per sequence, each ``(T, D)`` (as scored by
             :func:`posehmm.metrics.reconstruction.reconstruction_scores`).
         out: ``.png``, ``.pdf`` or ``.svg``.
+        stds: optional ``(T, D)`` posterior standard deviations of ``pred`` per sequence (e.g. a model's
+            ``reconstruct_std``; 0 where observed), or None (no band).
         channel_names: ``D`` names for the column titles.
         titles: one label per sequence (row).
         frame_rate: label the time axis in seconds (else frames).
@@ -42,6 +45,9 @@ def plot_reconstruction(triplets, out, *, channel_names: Sequence[str] | None = 
     triplets = list(triplets)[: max(1, int(max_sequences))]
     if not triplets:
         raise InvalidValueError("plot_reconstruction needs at least one (true, pred, hidden) triple")
+    stds = [None] * len(triplets) if stds is None else list(stds)[: len(triplets)]
+    if len(stds) != len(triplets):
+        raise InvalidValueError(f"stds has {len(stds)} arrays for {len(triplets)} sequences")
     true0, _, hidden0 = (np.asarray(a) for a in triplets[0])
     cols = np.flatnonzero(np.asarray(hidden0, bool).any(axis=0))
     if cols.size == 0:
@@ -56,14 +62,19 @@ def plot_reconstruction(triplets, out, *, channel_names: Sequence[str] | None = 
     fig = Figure(figsize=(2.6 * len(cols), 1.9 * rows + 0.4))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, len(cols), squeeze=False, sharex=False)
-    for i, (t, p, h) in enumerate(triplets):
+    for i, ((t, p, h), sd) in enumerate(zip(triplets, stds)):
         t, p, h = np.asarray(t, float), np.asarray(p, float), np.asarray(h, bool)
+        if sd is not None and np.shape(sd) != p.shape:
+            raise InvalidValueError(f"stds[{i}] has shape {np.shape(sd)}, the imputation {p.shape}")
         time = np.arange(t.shape[0]) / (frame_rate or 1.0)
         for j, c in enumerate(cols):
             ax = axes[i, j]
             hid = np.flatnonzero(h[:, c])
             if hid.size:
                 ax.axvspan(time[hid[0]], time[hid[-1]], color="0.9", lw=0, label="hidden")
+            if sd is not None:
+                s = 2.0 * np.asarray(sd, float)[:, c]
+                ax.fill_between(time, p[:, c] - s, p[:, c] + s, color="C1", alpha=0.25, lw=0, label="± 2 std")
             ax.plot(time, t[:, c], color="k", lw=1.2, label="true")
             ax.plot(time, p[:, c], color="C1", lw=1.2, ls="--", label="imputed")
             ax.tick_params(labelsize=7)
