@@ -50,6 +50,8 @@ def main() -> None:
     ap.add_argument("--states", type=int, default=10)
     ap.add_argument("--deltas", type=int, default=2)
     ap.add_argument("--num-generated", type=int, default=60)
+    ap.add_argument("--em-iters", type=int, default=0,
+                    help="also score the deltas model's imputation after this many EM updates (Tokuda et al.)")
     args = ap.parse_args()
 
     from posehmm.runtime import enable_x64
@@ -99,6 +101,17 @@ def main() -> None:
                     pcc, rmse = score(t)
                     add(f"deltas={d}", f"{g}_pcc", pcc)
                     add(f"deltas={d}", f"{g}_rmse", rmse)
+                if args.em_iters:
+                    class EM:                           # the deltas model, reconstructing with EM updates
+                        def reconstruct(self, x, observed):
+                            return models[args.deltas].reconstruct(x, observed, em_iters=args.em_iters)
+
+                    for g, seqs in tests.items():
+                        for p in PARTS:
+                            if seqs and groups.get(p):
+                                pcc, rmse = score(reconstruct_hidden(EM(), seqs, groups[p]))
+                                add(f"deltas={args.deltas}, {args.em_iters} EM updates", f"{g}_pcc", pcc)
+                                add(f"deltas={args.deltas}, {args.em_iters} EM updates", f"{g}_rmse", rmse)
                 # the best blur of the frame-wise imputation, chosen on the cross-subject windows
                 best = max(SIGMAS, key=lambda s: np.mean([score(blurred(trip[(0, "cross", p)], s))[0] for p in PARTS
                                                           if (0, "cross", p) in trip]))

@@ -93,6 +93,25 @@ def test_reconstruct_is_the_ml_trajectory_under_brute_force_posteriors(deltas):
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10)
 
 
+@pytest.mark.parametrize("deltas", [1, 2])
+def test_an_em_update_solves_under_the_posteriors_of_the_completed_trajectory(deltas):
+    """Tokuda et al.'s EM-based generation: each update takes the state posteriors of every feature
+    of the current completed trajectory (brute force here) and solves again, observed statics fixed."""
+    model, (pi, a, means, log_sigma) = tiny_model(deltas, seed=2)
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(7, 2))
+    observed = rng.random((7, 2)) > 0.4
+    windows = dynamic.windows_of(deltas)
+    current = model.reconstruct(x, observed)
+    for iters in (1, 2):
+        f, fo = dynamic.features_with_mask(jnp.asarray(current)[None], jnp.ones((1, 7, 2), bool), [7], deltas)
+        gamma = brute_posteriors(pi, a, means, log_sigma, np.asarray(f[0]), np.asarray(fo[0]))
+        current = dense_trajectory(gamma, means, log_sigma, x, observed, windows)
+        got = model.reconstruct(x, observed, em_iters=iters)
+        np.testing.assert_allclose(got, current, rtol=1e-9, atol=1e-10)
+        assert np.array_equal(got[observed], x[observed])
+
+
 def test_only_the_channels_with_hidden_entries_are_solved_and_the_rest_come_back_as_given():
     """A batch where few channels miss anything takes the path that solves only those (checked to be
     taken); every sequence still equals its brute-force, dense-solve oracle."""

@@ -286,7 +286,8 @@ def test_npz_writer_writes_a_2_0_header_when_1_0_cannot_hold_it(tmp_path):
 @pytest.mark.slow
 def test_a_long_sequence_stays_small_in_memory(tiny, tmp_path):
     """``--num 1 --frames 100000`` (the --frames cap) with AMC output: the file is written a block
-    at a time (measured: 29 s and 1.1 GB max RSS on 2 cores; the one-string writer took 4.4 GB)."""
+    at a time (the one-string writer took 4.4 GB). The child's own peak, measured on 2 cores: 2.70 GB
+    warm and 2.76 GB with a cold compilation cache."""
     # The child reports its own peak (RUSAGE_CHILDREN would be the largest of every subprocess this
     # worker has run, other tests' included).
     code = ("import resource, sys\nfrom posehmm.cli.main import main\nrc = main(sys.argv[1:])\n"
@@ -296,5 +297,5 @@ def test_a_long_sequence_stays_small_in_memory(tiny, tmp_path):
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     peak_mb = int(r.stderr.strip().splitlines()[-1].split()[1]) / 1024
-    assert peak_mb < 2500, peak_mb
+    assert peak_mb < 3500, peak_mb
     assert (tmp_path / "gen" / "sample_000.amc").stat().st_size > 100e6

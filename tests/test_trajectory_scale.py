@@ -167,3 +167,15 @@ def test_the_postfilter_sets_each_channel_variance_about_its_mean():
     flat = np.ones((2, 5, 3))
     np.testing.assert_array_equal(global_variance_postfilter(flat, gv), flat)
     np.testing.assert_array_equal(global_variance_postfilter(x[:, :1], gv), x[:, :1])
+
+
+def test_the_posterior_std_of_a_model_with_deltas_scales_with_the_trajectory_scale():
+    m = GaussianHMM(num_states=2, deltas=2, max_iter=3, seed=0).fit(_smooth_data(n=3))
+    x = _smooth_data(n=1, seed=1)[0]
+    observed = np.ones(x.shape, bool)
+    observed[5:15, 1] = False
+    m.trajectory_scale = np.ones(3)
+    base = m.reconstruct_std(x, observed)
+    m.trajectory_scale = np.array([4.0, 9.0, 0.25])
+    np.testing.assert_allclose(m.reconstruct_std(x, observed), base * np.array([2.0, 3.0, 0.5]), rtol=1e-12)
+    assert np.all(base[observed] == 0) and np.all(base[~observed] > 0)

@@ -338,18 +338,36 @@ def _hidden_columns(observed, lengths):
     return chans, _padded(n_idx * chans.size + r_idx, size)
 
 
-def impute_trajectory(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int):
+def impute_trajectory(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int,
+                      em_iters: int = 0):
     """The maximum-likelihood-trajectory imputation of a padded static batch ``x (N, T, D)`` under
     per-sequence ``a (N, Q, Q)`` and ``mu (N, Q, K D)``: the state posteriors of the observed
     features, then :func:`posterior_trajectory`; ``(N, T, D)``, observed entries as given.
 
     Only the channels with a hidden entry are solved for (when ``observed`` is concrete and they are
     at most half of them; the rest come back as given); jitted per shape.
+
+    ``em_iters > 0``: then that many updates of Tokuda et al.'s EM-based generation (:func:`_em_step`):
+    the state posteriors from every feature of the completed trajectory, and the solve again.
     """
     sel = _hidden_columns(observed, lengths)
     if sel is None:
-        return _impute_dense(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order=order)
-    return _impute_selected(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *sel, order=order)
+        out = _impute_dense(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order=order)
+    else:
+        out = _impute_selected(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *sel, order=order)
+    for _ in range(int(em_iters)):
+        out = _em_step(initial_probs, log_sigma, a, mu, x, out, mask, observed, lengths, order=order)
+    return out
+
+
+@partial(jax.jit, static_argnames="order")
+def _em_step(initial_probs, log_sigma, a, mu, x, current, mask, observed, lengths, *, order: int):
+    """One EM update of the imputation (Tokuda et al. 2000, generation over all state paths): the
+    state posteriors of every feature of the completed trajectory ``current (N, T, D)``, then the
+    posterior-weighted solve with the ``observed`` statics of ``x`` fixed."""
+    full = jnp.broadcast_to(jnp.asarray(mask, bool)[..., None], x.shape)
+    gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, current, mask, full, lengths, order)
+    return _batch_trajectory(gamma, mu, log_sigma, jnp.where(observed, x, current), observed, lengths, order)
 
 
 @partial(jax.jit, static_argnames="order")

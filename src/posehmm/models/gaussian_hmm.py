@@ -225,16 +225,18 @@ class GaussianHMM(MotionModel):
         return Samples(self._postfilter(x), states,
                        SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(), np.broadcast_to(mu, (k,) + mu.shape).copy()))
 
-    def reconstruct(self, x, observed, *, adapt: bool = True):
+    def reconstruct(self, x, observed, *, adapt: bool = True, em_iters: int = 0):
         """Imputation of missing channels of a ``(T, D)`` sequence (or a list), as NumPy: the posterior
-        mean, or with deltas the maximum-likelihood trajectory (:mod:`posehmm.models.dynamic`)."""
+        mean, or with deltas the maximum-likelihood trajectory (:mod:`posehmm.models.dynamic`;
+        ``em_iters``: then that many EM updates of it, :func:`~posehmm.models.dynamic.impute_trajectory`)."""
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
         b = self._batch(xs, obs, features=False)
         theta = self._theta_batch(b.x.shape[0])
         if self.config.deltas:
             out = dynamic.impute_trajectory(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
-                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            em_iters=em_iters)
         else:
             out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, b.x,
                          b.mask, b.observed)
@@ -244,7 +246,8 @@ class GaussianHMM(MotionModel):
     def reconstruct_std(self, x, observed, *, adapt: bool = True):
         """Posterior standard deviation of :meth:`reconstruct`'s imputation, ``(T, D)`` NumPy (a list for
         list input) in the data's coordinates, 0 at observed entries: the per-frame mixture's, or with
-        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`). ``adapt`` as in
+        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`, times the square root of
+        :attr:`trajectory_scale`). ``adapt`` as in
         :meth:`reconstruct`."""
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
@@ -253,6 +256,8 @@ class GaussianHMM(MotionModel):
         std = dynamic.impute_std(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
                                  theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
         rec = dynamic.restore_std(std, b)
+        if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
+            rec = [r * np.sqrt(self._scale()) for r in rec]
         return rec[0] if single else rec
 
     def to_file(self) -> tuple[dict, dict]:

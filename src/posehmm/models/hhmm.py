@@ -327,13 +327,16 @@ class HHMM(MotionModel):
             x = self._postfilter(x)
         return Samples(x, states, theta)
 
-    def reconstruct(self, x, observed, *, adapt: bool = True):
-        """Fill missing channels by the posterior mean :math:`\\sum_q \\gamma_t(q)\\mu_q` (method.md §5.3).
+    def reconstruct(self, x, observed, *, adapt: bool = True, em_iters: int = 0):
+        """Fill missing channels by the posterior mean :math:`\\sum_q \\gamma_t(q)\\mu_q` (method.md §5.3), or
+        with deltas by the maximum-likelihood trajectory (:mod:`posehmm.models.dynamic`).
 
         Args:
             x: ``(T, D)`` (missing entries may hold anything, NaN included), or a list of such arrays.
             observed: ``(T, D)`` bool, False where missing (a list when ``x`` is a list).
             adapt: MAP-adapt :math:`\\theta` to the observed part first (else use the prior mean).
+            em_iters: with deltas, that many EM updates of the trajectory after the first solve
+                (:func:`~posehmm.models.dynamic.impute_trajectory`).
 
         Returns:
             ``(T, D)`` NumPy array (a list for list input): observed entries as given, missing ones imputed.
@@ -345,7 +348,8 @@ class HHMM(MotionModel):
         theta = self._adapt_batch(fb.x, fb.mask, fb.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
         if self.config.deltas:      # the maximum-likelihood trajectory (posehmm.models.dynamic)
             out = dynamic.impute_trajectory(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
-                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            em_iters=em_iters)
         else:
             out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, b.x,
                          b.mask, b.observed)
@@ -355,7 +359,8 @@ class HHMM(MotionModel):
     def reconstruct_std(self, x, observed, *, adapt: bool = True):
         """Posterior standard deviation of :meth:`reconstruct`'s imputation, ``(T, D)`` NumPy (a list for
         list input) in the data's coordinates, 0 at observed entries: the per-frame mixture's, or with
-        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`), under the same
+        deltas that of the trajectory (:func:`posehmm.models.dynamic.impute_std`, times the square root of
+        :attr:`trajectory_scale`), under the same
         (adapted, when ``adapt``) :math:`\\theta`."""
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
@@ -365,6 +370,8 @@ class HHMM(MotionModel):
         std = dynamic.impute_std(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means,
                                  b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
         rec = dynamic.restore_std(std, b)
+        if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
+            rec = [r * np.sqrt(self._scale()) for r in rec]
         return rec[0] if single else rec
 
     # -- files -------------------------------------------------------------------------------------
