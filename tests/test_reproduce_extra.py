@@ -135,7 +135,7 @@ def test_jobs_run_actions_in_parallel_with_the_same_numbers(data_root, tmp_path)
     from posehmm.experiments.reproduce import ReproduceConfig, reproduce
 
     cfg = ReproduceConfig(states=(3,), table_states=3, seeds=(0,), methods=("hmm",), sweep_methods=("hmm",),
-                          actions=("running", "boxing"), num_generated=4, animate=False)
+                          actions=("running", "boxing"), num_generated=4, animate=False, recommended=())
     one = reproduce(data_root, tmp_path / "one", cfg, log=lambda s: None)
     two = reproduce(data_root, tmp_path / "two", replace(cfg, jobs=2), log=lambda s: None)
     assert one["tables"] == two["tables"]
