@@ -32,7 +32,7 @@ from ..registry import register_kind
 from ..hmm.inference import log_likelihood
 from ..transform import SequenceTransform
 from . import dynamic
-from .trajectory_scale import (fit_trajectory_scale, global_variance_postfilter, scaled_log_sigma,
+from .trajectory_scale import (TrajectoryCalibration, fit_trajectory_scale, scaled_log_sigma,
                                training_global_variance)
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
@@ -48,7 +48,7 @@ def batch_log_likelihood(params: HMMParams, x, mask, observed) -> jax.Array:
 
 
 @register_kind("hmm")
-class GaussianHMM(MotionModel):
+class GaussianHMM(TrajectoryCalibration, MotionModel):
     """Diagonal-Gaussian HMM fitted by Baum-Welch; the ``"hmm"`` baseline of method.md §6.
 
     Args: ``num_states``, ``dtype`` (as :class:`~posehmm.models.hhmm.HHMM`) and any :class:`HMMConfig` field.
@@ -100,17 +100,6 @@ class GaussianHMM(MotionModel):
     @property
     def is_fitted(self) -> bool:
         return self.params is not None
-
-    def _postfilter(self, x) -> np.ndarray:
-        """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
-        if self.config.global_variance and self.trajectory_gv is not None:
-            return global_variance_postfilter(x, self.trajectory_gv)
-        return np.asarray(x)
-
-    def _scale(self) -> np.ndarray:
-        """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
-        s = self.trajectory_scale
-        return np.ones(self.emission_dim) if s is None else np.asarray(s)
 
     def _require_fitted(self):
         if self.params is None:

@@ -37,7 +37,7 @@ from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params, prior_mea
 from ..registry import register_kind
 from ..transform import SequenceTransform
 from . import dynamic
-from .trajectory_scale import (fit_trajectory_scale, global_variance_postfilter, scaled_log_sigma,
+from .trajectory_scale import (TrajectoryCalibration, fit_trajectory_scale, scaled_log_sigma,
                                training_global_variance)
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
@@ -66,7 +66,7 @@ def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
 
 
 @register_kind("hhmm-m")
-class HHMM(MotionModel):
+class HHMM(TrajectoryCalibration, MotionModel):
     """Hierarchical Gaussian HMM learned by Algorithm 1 (HHMM-M), in the spirit of hmmlearn.
 
     Args:
@@ -200,17 +200,6 @@ class HHMM(MotionModel):
         return self
 
     # -- using a fitted model ----------------------------------------------------------------------
-
-    def _postfilter(self, x) -> np.ndarray:
-        """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
-        if self.config.global_variance and self.trajectory_gv is not None:
-            return global_variance_postfilter(x, self.trajectory_gv)
-        return np.asarray(x)
-
-    def _scale(self) -> np.ndarray:
-        """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
-        s = self.trajectory_scale
-        return np.ones(self.emission_dim) if s is None else np.asarray(s)
 
     @property
     def transform(self) -> SequenceTransform:

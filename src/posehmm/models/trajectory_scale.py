@@ -36,7 +36,7 @@ import numpy as np
 from ..hmm import trajectory as tr
 from . import dynamic
 
-__all__ = ["fit_trajectory_scale", "scaled_log_sigma", "training_global_variance", "global_variance_postfilter",
+__all__ = ["TrajectoryCalibration", "fit_trajectory_scale", "scaled_log_sigma", "training_global_variance", "global_variance_postfilter",
            "SCALE_RANGE", "GV_FACTOR_RANGE", "GV_MAX"]
 
 SCALE_RANGE = (1e-3, 1e3)
@@ -118,3 +118,19 @@ def global_variance_postfilter(x, gv) -> np.ndarray:
     ok = var > 1e-12 * (1.0 + np.asarray(gv)[None, None, :])
     factor = np.clip(np.sqrt(np.asarray(gv)[None, None, :] / np.where(ok, var, 1.0)), *GV_FACTOR_RANGE)
     return mean + np.where(ok, factor, 1.0) * (x - mean)
+
+
+class TrajectoryCalibration:
+    """The HMM family's use of the two calibrations (a mixin): needs ``trajectory_scale`` and
+    ``trajectory_gv`` (``(D,)`` or None), ``config.global_variance`` and ``emission_dim``."""
+
+    def _postfilter(self, x) -> np.ndarray:
+        """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
+        if self.config.global_variance and self.trajectory_gv is not None:
+            return global_variance_postfilter(x, self.trajectory_gv)
+        return np.asarray(x)
+
+    def _scale(self) -> np.ndarray:
+        """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
+        s = self.trajectory_scale
+        return np.ones(self.emission_dim) if s is None else np.asarray(s)
