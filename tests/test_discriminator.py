@@ -73,6 +73,34 @@ def test_logit_is_scaled_log_likelihood_ratio(batch):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12)
 
 
+def _np_loss(pair, xr, mr, xf, mf):
+    """-V from the logits (the jitted :func:`_logits` on the fixture's shapes) with NumPy's BCE."""
+    lr, lf = np.asarray(_logits(pair, xr, mr)), np.asarray(_logits(pair, xf, mf))
+    return float(np.mean(np.logaddexp(0.0, -lr)) + np.mean(np.logaddexp(0.0, lf)))
+
+
+def test_hmm_pair_gradient_matches_central_differences_of_the_loss(batch):
+    """The exact gradient of -V (engine Fisher gradients through the sigmoid) against central differences
+    of the loss, on entries of phi- and phi+ alike: a wrong sign on either half fails here, in the
+    default suite (the autodiff comparison below is slow)."""
+    pair, xr, mr, xf, mf = batch
+    grads, stats = _loss_and_grad(pair, xr, mr, xf, mf)
+    np.testing.assert_allclose(float(stats.loss), _np_loss(pair, xr, mr, xf, mf), rtol=1e-12)
+    h = 1e-5
+    for side in ("negative", "positive"):
+        for field, idx in [("means", (1, 0)), ("log_sigma", (0, 1)), ("transition_logits", (2, 1)),
+                           ("initial_logits", (0,))]:
+            def bumped(delta, side=side, field=field, idx=idx):
+                u = getattr(pair, side)
+                u = u._replace(**{field: jnp.asarray(np.asarray(getattr(u, field))).at[idx].add(delta)})
+                return _np_loss(pair._replace(**{side: u}), xr, mr, xf, mf)
+
+            fd = (bumped(h) - bumped(-h)) / (2 * h)
+            got = float(np.asarray(getattr(getattr(grads, side), field))[idx])
+            assert abs(fd) > 1e-4, (side, field)            # a coordinate the loss depends on
+            np.testing.assert_allclose(got, fd, rtol=1e-6, atol=1e-9, err_msg=f"{side}.{field}{idx}")
+
+
 @pytest.mark.slow
 def test_hmm_pair_gradient_matches_autodiff(batch):
     pair, xr, mr, xf, mf = batch

@@ -133,6 +133,40 @@ def test_hmmlearn_oracle(q, d, t, seed):
         np.testing.assert_allclose(np.asarray(lps), [ref_lp, ref_lp2], rtol=1e-8)
 
 
+def _log_joint(params, x, path):
+    """``log P(x, z)`` of one state path, in NumPy with SciPy's densities (independent of the engine)."""
+    p = jax.tree_util.tree_map(np.asarray, params)
+    ll = stats.norm.logpdf(x[:, None, :], p.means[None], np.exp(p.log_sigma)[None]).sum(-1)
+    lp = np.log(p.initial_probs[path[0]]) + ll[0, path[0]]
+    return lp + sum(np.log(p.transition_matrix[path[s - 1], path[s]]) + ll[s, path[s]] for s in range(1, len(path)))
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_viterbi_with_many_states_on_weak_emissions_is_hmmlearns_path(batched):
+    """Q >= 24 takes the recomputed-back-pointer traceback. With weak emissions and no stickiness the
+    best path is far from the frame-wise argmax (93 of 150 frames differ; 4 in test_hmmlearn_oracle's
+    strong-emission case, where a traceback that reads rows of A for columns still passes): the path
+    is hmmlearn's, and the log joint of the returned path is the returned score. Shapes of
+    test_hmmlearn_oracle's Q = 25 case (its compiled programs)."""
+    params = _params(1, 25, 5, spread=0.3, self_transition=0.0)
+    x = np.asarray(_data(1, params, 150))
+    ref_lp, ref_path = _hmmlearn_model(params).decode(x, algorithm="viterbi")
+    if batched:
+        xb, mb = hmm.pad_batch([x, x[:100]])
+        paths, lps = jax.vmap(hmm.viterbi, in_axes=(None, 0, 0))(params, xb, mb)
+        path, lp = np.asarray(paths[0]), float(lps[0])
+        _, ref_path2 = _hmmlearn_model(params).decode(x[:100], algorithm="viterbi")
+        np.testing.assert_array_equal(np.asarray(paths[1, :100]), ref_path2)
+        np.testing.assert_allclose(float(lps[1]), _log_joint(params, x[:100], ref_path2), rtol=1e-10)
+    else:
+        path, lp = (np.asarray(v) for v in hmm.viterbi(params, x))
+    np.testing.assert_array_equal(path, ref_path)
+    np.testing.assert_allclose(float(lp), ref_lp, rtol=1e-10)
+    np.testing.assert_allclose(float(lp), _log_joint(params, x, path), rtol=1e-10)
+    frame_argmax = np.argmax(np.asarray(hmm.emission_log_likelihoods(params, x)), axis=1)
+    assert np.sum(path != frame_argmax) > 50             # the case is one where the traceback matters
+
+
 def test_padded_batch_equals_per_sequence():
     params = _params(5, 3, 2)
     # Full length, a middle length and a single frame (lengths whose single-sequence programs other

@@ -352,3 +352,44 @@ def test_centred_models_are_equivariant_to_constant_offsets(cls):
     np.testing.assert_allclose(scaled.reconstruct(a * x + c, obs), a * scaled.reconstruct(x, obs) + c, atol=1e-9)
     np.testing.assert_allclose(scaled.score([a * x + c]).log_likelihood,
                                scaled.score([x]).log_likelihood - 30 * np.log(a).sum(), rtol=1e-10)
+
+
+@pytest.mark.parametrize("tie_means", [False, True])
+def test_step4_emission_variance_and_initial_probs_are_the_hand_computed_update(tie_means):
+    """Step 4's eq. (21) from per-sequence statistics built by hand (soft posteriors, channels missing
+    at some frames): sigma^2_qd = sum_n sum_t gamma o (x - mu_nqd)^2 / sum_n sum_t gamma o + floor, and
+    pi = sum_n gamma_n1 / N; the prior variance gets ``prior_variance_floor * sigma^2`` (untied)."""
+    from posehmm.learn.em import SufficientStats
+    from posehmm.learn.empirical_bayes import hyper_update
+    from posehmm.learn.map_em import MapEMResult
+
+    rng = np.random.default_rng(11)
+    n, t, q, d = 3, 7, 2, 3
+    x = rng.normal(2.0, 1.5, (n, t, d))
+    o = (rng.random((n, t, d)) > 0.3).astype(float)                      # observed indicators
+    gamma = rng.dirichlet(np.ones(q), size=(n, t))                        # (N, T, Q)
+    c = rng.normal(size=d)
+    mu = rng.normal(2.0, 1.0, (n, q, d))
+    if tie_means:
+        mu = np.broadcast_to(mu[:1], mu.shape).copy()
+    w = gamma[..., None] * o[:, :, None, :]                               # (N, T, Q, D)
+    stats = SufficientStats(np.zeros(n), gamma[:, 0], np.full((n, q, q), 0.5 * t / q), w.sum(1),
+                            (w * (x - c)[:, :, None, :]).sum(1), (w * ((x - c) ** 2)[:, :, None, :]).sum(1))
+    a = rng.dirichlet(np.ones(q), size=(n, q))
+    result = MapEMResult(SequenceParams(jnp.asarray(a), jnp.asarray(mu)), stats, None, None, None, None)
+    cfg = EBConfig(num_states=q, tie_means=tie_means, min_variance=1e-3, prior_variance_floor=0.25)
+    hyper = HHMMHyper(jnp.full(q, 1.0 / q), jnp.zeros((q, d)), jnp.full((q, q), 2.0), jnp.zeros((q, d)),
+                      jnp.zeros((q, d)))
+    new, _ = hyper_update(hyper, result, jnp.asarray(c), cfg)
+
+    want_var = np.empty((q, d))
+    for k in range(q):
+        for j in range(d):
+            num = sum(gamma[i, s, k] * o[i, s, j] * (x[i, s, j] - mu[i, k, j]) ** 2 for i in range(n) for s in range(t))
+            den = sum(gamma[i, s, k] * o[i, s, j] for i in range(n) for s in range(t))
+            want_var[k, j] = num / den + 1e-3
+    np.testing.assert_allclose(np.exp(2 * np.asarray(new.log_sigma)), want_var, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(new.initial_probs), gamma[:, 0].sum(0) / n, rtol=1e-12)
+    if not tie_means:
+        want_s0 = mu.var(axis=0) + cfg.min_prior_variance + 0.25 * want_var
+        np.testing.assert_allclose(np.exp(2 * np.asarray(new.prior_log_scale)), want_s0, rtol=1e-10)

@@ -60,6 +60,26 @@ def test_exact_bound_gradient_matches_finite_differences():
         np.testing.assert_allclose(float(np.asarray(getattr(g, name))[idx]), fd, rtol=1e-5, atol=1e-8, err_msg=name)
 
 
+def test_estimator_expectation_over_every_pair_of_paths_is_the_exact_gradient():
+    """The same unbiasedness with no Monte Carlo: with K = 2 paths, the estimator's expectation is a
+    finite sum over the 64 x 64 pairs of hidden paths weighted by q(h1 | x) q(h2 | x). Uniforms of 0
+    and 1 force each path (``h = u < sigmoid(logit)``). A baseline that uses a path's own signal
+    (biased) moves the recognition gradients off the exact ones by a large margin."""
+    p, x = _tiny(2)
+    exact = jax.grad(T.exact_bound)(p, x)
+    paths = T._paths(2, x.shape[0])                                    # (64, T, H)
+    _, lq = T._exact_terms(p, x)
+    q = np.exp(np.asarray(lq))
+    i, j = np.meshgrid(np.arange(len(paths)), np.arange(len(paths)), indexing="ij")
+    u = jnp.asarray(np.stack([1.0 - paths[i.ravel()], 1.0 - paths[j.ravel()]], axis=1))   # (4096, 2, T, H)
+    weight = jnp.asarray(q[i.ravel()] * q[j.ravel()])
+    mask = jnp.ones(x.shape[0], bool)
+    grad = jax.jit(jax.vmap(jax.grad(lambda pp, uu: T._surrogate(pp, x, mask, uu)[0]), in_axes=(None, 0)))(p, u)
+    for name in T.TSBNParams._fields:
+        mean = np.tensordot(np.asarray(weight), np.asarray(getattr(grad, name)), axes=1)
+        np.testing.assert_allclose(mean, np.asarray(getattr(exact, name)), rtol=1e-9, atol=1e-11, err_msg=name)
+
+
 @pytest.mark.slow
 def test_estimator_is_unbiased_for_the_exact_gradient():
     """The training surrogate's gradient (generative parts pathwise, recognition parts by the
