@@ -10,13 +10,6 @@ from pathlib import Path
 _CACHE = Path(__file__).resolve().parents[1] / ".jax_cache"
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
-# The tests check numbers, not speed, and compile far more programs than they run for long: XLA's
-# unoptimised CPU backend compiles them in about half the time (measured: test_trajectory.py with
-# test_sample_bounds.py 43.6 s -> 25.6 s cold) and computes the same IEEE results. Read by the test
-# processes and the CLI subprocesses they start; flags the caller sets come first and win.
-_FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
-if os.environ.get("POSEHMM_TEST_XLA_OPTIMISE", "") != "1":
-    os.environ["XLA_FLAGS"] = f"{_FAST_COMPILE} {os.environ.get('XLA_FLAGS', '')}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -140,7 +140,7 @@ def test_jobs_run_actions_in_parallel_with_the_same_numbers(data_root, tmp_path)
     two = reproduce(data_root, tmp_path / "two", replace(cfg, jobs=2), log=lambda s: None)
     assert one["tables"] == two["tables"]
     for a in ("running", "boxing"):                    # every number equal (NaN as None), timings aside
-        r1 = [json_safe({k: v for k, v in r.items() if k != "fit_seconds"}) for r in one["actions"][a]["runs"]]
-        r2 = [json_safe({k: v for k, v in r.items() if k != "fit_seconds"}) for r in two["actions"][a]["runs"]]
+        r1 = [json_safe({k: v for k, v in r.items() if k not in ("fit_seconds", "seconds")}) for r in one["actions"][a]["runs"]]
+        r2 = [json_safe({k: v for k, v in r.items() if k not in ("fit_seconds", "seconds")}) for r in two["actions"][a]["runs"]]
         assert r1 == r2
         assert (tmp_path / "two" / f"fig1_{a}.png").is_file()

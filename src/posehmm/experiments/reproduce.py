@@ -291,6 +291,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
             pass
     table_q = cfg.table_states
     split = SPLITS[a]
+    t_load = time.perf_counter()
     try:
         pipeline, train, test, cross, skeleton, reference = load_action(split, root, cfg.window, cfg.train_stride, cfg.test_stride)
     except Exception as exc:  # noqa: BLE001 - an absent action is reported, not fatal
@@ -301,6 +302,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
         reason = str(exc).splitlines()[0]
         log(f"[{a}] skipped: {reason}")
         return a, None, reason
+    load_s = time.perf_counter() - t_load
     groups = pipeline.channel_groups()
     same = [i for i in range(len(test)) if i not in set(cross)]
     subsets = {"cross_subject": cross, "same_subject": same} if cross else None
@@ -333,17 +335,24 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
                     options.update(registry.info(kind).recommended)
                 model = fit_method(kind, q, train, seed, init_model=init, options=options)
                 fit_s = time.perf_counter() - t0
+                phase = {"fit": fit_s}
+                t0 = time.perf_counter()
                 rec = _strip(_recon(model, test, groups, subsets))
+                phase["reconstruction"] = time.perf_counter() - t0
                 subs = rec.pop("subsets", {})
                 run = {"method": method, "states": q, "seed": seed, "fit_seconds": fit_s,
-                       "reconstruction": rec}
+                       "seconds": phase, "reconstruction": rec}
                 for name, r in subs.items():
                     run[f"reconstruction_{name}"] = r
                 if model.has_likelihood:
+                    t0 = time.perf_counter()
                     run["likelihood"] = {k: v for k, v in evaluate_likelihood(model, test).items()
                                          if k != "per_sequence"}
+                    phase["likelihood"] = time.perf_counter() - t0
                 if q == table_q:
+                    t0 = time.perf_counter()
                     syn, gen = evaluate_synthesis(model, cfg.num_generated, cfg.window, reference, seed=seed)
+                    phase["synthesis"] = time.perf_counter() - t0
                     run["synthesis"] = syn
                     if cfg.animate and seed == cfg.seeds[0] and method == animated:
                         act["_animation"] = (method, gen[:3])
@@ -355,6 +364,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
                     (f" LL/frame {run['likelihood']['per_frame_log_likelihood']:.2f}" if "likelihood" in run else "") +
                     f" ({fit_s:.1f} s)")
     _summarise(act, cfg)
+    t_fig = time.perf_counter()
     fig1(out / f"fig1_{a}.{cfg.figure_format}", a, act, table_q)
     act["figure"] = f"fig1_{a}.{cfg.figure_format}"
     anim = act.pop("_animation", None)
@@ -389,6 +399,7 @@ def _run_action(a: str, cfg: "ReproduceConfig", root: Path, out: Path, log) -> t
             act["reconstruction_figure_error"] = f"{type(exc).__name__}: {exc}"
     for r in act["runs"]:
         r.pop("_model", None)
+    act["seconds"] = {"load": load_s, "figures": time.perf_counter() - t_fig}
     return a, act, None
 
 def reproduce(data_dir, out_dir, config: ReproduceConfig | None = None, *,
