@@ -9,6 +9,7 @@ Every baseline stores its state as a dict of NumPy arrays plus a JSON-able confi
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from typing import Any, ClassVar
 
@@ -33,6 +34,8 @@ __all__ = [
     "check_sample_args",
     "float_dtype",
     "blas_single_thread",
+    "jit",
+    "xla_options",
     "host_rng",
     "choose_seed_windows",
     "pick_seed_windows",
@@ -45,12 +48,85 @@ def blas_single_thread():
     JAX's CPU Cholesky and triangular solves call SciPy's OpenBLAS. On a small, busy machine its
     worker threads spin against other processes and a 240x240 Cholesky measured 0.24 s with 2
     threads against 1 ms with 1 (2 cores, load 8). Without ``threadpoolctl`` this does nothing.
+
+    With one thread every BLAS/LAPACK call also sums in the same order whatever the number of
+    cores (a threaded OpenBLAS Cholesky of the GPDM's 320x320 kernel rounded differently with 2
+    threads than with 1). ``threadpoolctl`` limits only the libraries loaded when the context is
+    entered, and JAX loads SciPy's OpenBLAS lazily at its first linear-algebra call, so
+    ``scipy.linalg`` is imported first.
     """
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # pragma: no cover - optional dependency
         return contextlib.nullcontext()
+    import scipy.linalg  # noqa: F401 - loads the OpenBLAS that JAX's CPU LAPACK kernels call
     return threadpool_limits(limits=1, user_api="blas")
+
+
+_FIXED_ORDER_XLA = {"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_experimental_xnn_fusion_type": ""}
+"""XLA CPU options of every baseline program: no YNNPACK / XNNPACK library fusions.
+
+By default XLA:CPU hands reductions and many dots to YNNPACK, which splits a long reduction
+across the intra-op thread pool (one thread per schedulable core) and picks its kernels by the
+CPU at run time: the same program then sums in another order on a machine with another number
+of cores (measured: ``jnp.sum(w, axis=0)`` of a 640x640 float64 array, and the GPDM's gradient,
+differ between ``taskset -c 0`` and two cores). Without them, reductions are XLA's own loops (a
+fixed order per output element) and dots Eigen's (a fixed order while the contraction is short;
+see :func:`posehmm.baselines.gpdm._matmul` for long ones). Measured on 2 cores, no slower: a
+TSBN training step 27 ms (31 with YNNPACK), an ERD step 26 ms (27), the GPDM objective and
+gradient at N = 600 the same within noise (100-150 ms)."""
+
+
+@functools.cache
+def xla_options() -> dict:
+    """The entries of :data:`_FIXED_ORDER_XLA` that this jaxlib accepts (probed once, by compiling a
+    one-op program; older jaxlibs lack the flags, and their programs have no such fusions)."""
+    accepted = {}
+    for name, value in _FIXED_ORDER_XLA.items():
+        try:
+            jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(np.float32(0)).compile()
+        except Exception:  # noqa: BLE001 - unknown option, or a jax without compiler_options
+            continue
+        accepted[name] = value
+    return accepted
+
+
+class _Jit:
+    """A function compiled by ``jax.jit`` (or ``eqx.filter_jit``) with :func:`xla_options`, built at
+    its first call (the probe compiles, so not at import)."""
+
+    def __init__(self, fun, jit_kwargs: dict, filter_jit: bool):
+        functools.update_wrapper(self, fun)
+        self._fun, self._kwargs, self._filter, self._jitted = fun, jit_kwargs, filter_jit, None
+
+    def _compiled(self):
+        if self._jitted is None:
+            opts = xla_options()
+            kwargs = {**self._kwargs, **({"compiler_options": opts} if opts else {})}
+            if self._filter:
+                import equinox as eqx
+
+                self._jitted = eqx.filter_jit(self._fun, **kwargs)
+            else:
+                self._jitted = jax.jit(self._fun, **kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        return self._compiled()(*args, **kwargs)
+
+    def __getattr__(self, name):            # lower, eval_shape, _cache_size, ... of the jitted function
+        if name.startswith("__") or name in ("_fun", "_kwargs", "_filter", "_jitted"):
+            raise AttributeError(name)
+        return getattr(self._compiled(), name)
+
+
+def jit(fun=None, *, filter: bool = False, **jit_kwargs):
+    """``jax.jit`` (``filter=True``: ``eqx.filter_jit``) for baseline programs: compiled with
+    :func:`xla_options`, so that their sums run in an order that does not depend on the number of
+    cores. Use as ``@jit`` or ``@jit(static_argnames=...)``."""
+    if fun is None:
+        return functools.partial(jit, filter=filter, **jit_kwargs)
+    return _Jit(fun, jit_kwargs, filter)
 
 
 def float_dtype(x) -> np.dtype:

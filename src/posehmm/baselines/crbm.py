@@ -25,7 +25,6 @@ frame (sampled hidden units, visible means), the frame then joins the past.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -38,7 +37,7 @@ from ..errors import InvalidValueError, ModelFileError
 from ..configs.baselines import CRBMConfig
 from ..registry import register_kind
 from .common import (Baseline, check_sample_args, check_sequences,
-                     choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
+                     choose_seed_windows, float_dtype, host_rng, jit, pick_seed_windows, timer)
 
 __all__ = ["CRBM", "CRBMParams", "free_energy", "cd_gradients", "past_windows"]
 
@@ -117,7 +116,7 @@ def _cd_negative(params: CRBMParams, v, past, uniforms):
     return v_neg
 
 
-@jax.jit
+@jit
 def _crbm_epoch(params, velocity, cur, past, batches, uniforms, learning_rate, momentum, weight_decay):
     """One epoch of CD-k with momentum; returns ``(params, velocity, mean reconstruction MSE)``.
 
@@ -141,7 +140,7 @@ def _crbm_epoch(params, velocity, cur, past, batches, uniforms, learning_rate, m
     return params, velocity, jnp.mean(err)
 
 
-@partial(jax.jit, static_argnames=("num_iters",))
+@jit(static_argnames=("num_iters",))
 def _crbm_reconstruct(params, x, observed, init_frame, *, num_iters: int):
     """Impute hidden entries of ``x (T, D)`` frame by frame by conditional mean-field."""
     order = params.past_visible.shape[0] // x.shape[1]
@@ -162,7 +161,7 @@ def _crbm_reconstruct(params, x, observed, init_frame, *, num_iters: int):
     return out
 
 
-@jax.jit
+@jit
 def _crbm_generate_frame(params, history, uniforms):
     """One generated frame for each of N sequences.
 

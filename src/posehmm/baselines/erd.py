@@ -34,7 +34,7 @@ from ..errors import InvalidValueError, ModelFileError
 from ..configs.baselines import ERDConfig
 from ..registry import register_kind
 from .common import (Baseline, check_reconstruct_inputs, check_sample_args, check_sequences,
-                     choose_seed_windows, float_dtype, host_rng, pick_seed_windows, timer)
+                     choose_seed_windows, float_dtype, host_rng, jit, pick_seed_windows, timer)
 
 __all__ = ["ERD", "ERDNet", "init_erd_net", "window_loss", "batch_loss"]
 
@@ -152,12 +152,12 @@ def _optimizer(learning_rate: float, clip_norm: float) -> optax.GradientTransfor
     return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(learning_rate))
 
 
-@eqx.filter_jit
+@jit(filter=True)
 def _erd_init_opt(net, optimizer):
     return optimizer.init(eqx.filter(net, eqx.is_array))
 
 
-@eqx.filter_jit
+@jit(filter=True)
 def _erd_train_chunk(net, opt_state, data, starts, noise, active, optimizer):
     """``S`` Adam steps in one call; step s uses windows ``data[i, j:j+L+1]`` for ``(i, j)`` in
     ``starts[s] (B, 2)`` and input noise ``noise[s] (B, L, D)``; steps with ``active[s]`` False
@@ -183,7 +183,7 @@ def _erd_train_chunk(net, opt_state, data, starts, noise, active, optimizer):
     return eqx.combine(params, static), opt_state, losses
 
 
-@eqx.filter_jit
+@jit(filter=True)
 def _erd_reconstruct(net, x, observed, init_frame):
     def f(carry, inp):
         state, pred = carry
@@ -196,7 +196,7 @@ def _erd_reconstruct(net, x, observed, init_frame):
     return out
 
 
-@eqx.filter_jit
+@jit(filter=True)
 def _erd_predict(net, x):
     def f(state, v):
         return net.step(state, v)
@@ -204,7 +204,7 @@ def _erd_predict(net, x):
     return lax.scan(f, net.initial_state(), x)[1]
 
 
-@eqx.filter_jit
+@jit(filter=True)
 def _erd_generate(net, seed_windows, num_timesteps):
     """Warm up on each seed window ``(S, D)``, then run free for ``num_timesteps`` frames."""
 

@@ -21,7 +21,8 @@ channel scales :math:`W = I`, which z-scored data make natural)
 
 with :math:`\\lambda = D/d` by default (the paper's "balanced GPDM", §4.1, which keeps the latent
 trajectories smooth when D is much larger than d). The hyperparameters are optimised in log
-space; the latents start at PCA scores. Optimiser: SciPy L-BFGS-B on a jitted JAX value-and-grad.
+space; the latents start at PCA scores plus a small seeded perturbation (standard deviation
+:data:`INIT_NOISE`, so the seed picks the start). Optimiser: SciPy L-BFGS-B on a jitted JAX value-and-grad.
 Training cost is :math:`O(N^3)`: when there are more than ``max_frames`` training frames, every
 sequence is cut to its central contiguous segment, all by the same fraction, so that the
 dynamics keep the data's frame rate (subsampling in time would learn steps of several frames).
@@ -32,11 +33,20 @@ minimising the negative log of the GP predictive densities of the **observed** e
 (model fixed, each latent started at the latent of the training frame nearest in the observed
 channels); the hidden entries are then the GP mean :math:`\\mu_Y(z_t)`. Synthesis iterates the mean
 dynamics :math:`z_{t+1}=\\mu_X(z_t)` from a training latent (optionally adding the predictive noise).
+
+Same seed, same numbers, whatever the number of cores: every sum over the training frames runs in
+a fixed order. Squared distances and inner products of latents are elementwise sums over the
+``d`` latent dimensions (a matrix product there would have a gradient that contracts over all
+``N`` frames); products that contract over ``N`` go through :func:`_matmul` (blocks of
+:data:`K_BLOCK`, summed in sequence); the GP terms' gradient is the closed form
+:math:`\\partial/\\partial K = \\tfrac12(cK^{-1} - K^{-1}TT^\\top K^{-1})` from the Cholesky
+factor (:func:`gp_fit_terms`), not the autodiff of the Cholesky; the LAPACK/BLAS calls run
+single-threaded (:func:`~posehmm.baselines.common.blas_single_thread`) and the programs without
+YNNPACK (:func:`~posehmm.baselines.common.xla_options`).
 """
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -50,12 +60,20 @@ from ..errors import InvalidValueError, ModelFileError
 from ..configs.baselines import GPDMConfig
 from ..registry import register_kind
 from .common import (Baseline, blas_single_thread, check_reconstruct_inputs, check_sample_args,
-                     check_sequences, float_dtype, host_rng, timer)
+                     check_sequences, float_dtype, host_rng, jit, timer)
 
-__all__ = ["GPDM", "GPDMParams", "neg_log_posterior", "sequence_pairs"]
+__all__ = ["GPDM", "GPDMParams", "neg_log_posterior", "gp_fit_terms", "sequence_pairs", "INIT_NOISE", "K_BLOCK"]
 
 _T_BUCKET = 32  # test sequences are padded to a multiple of this many frames in reconstruct
 _LOG_BOUND = 9.0  # |log hyperparameter| <= this in L-BFGS-B (keeps kernels well conditioned)
+INIT_NOISE = 0.01
+"""Standard deviation of the seeded Gaussian perturbation added to the (unit-variance) PCA latents
+that start training: small against the latent scale, so every seed starts from the PCA
+solution's basin, yet a different seed gives a different L-BFGS-B path."""
+K_BLOCK = 64
+"""Longest contraction :func:`_matmul` hands to one dot: shorter than any cache block Eigen's CPU
+matrix product picks (which depends on the thread count and the L1 size), so each block is
+summed in one pass whatever the machine's cores."""
 
 
 class GPDMParams(NamedTuple):
@@ -82,8 +100,36 @@ def sequence_pairs(lengths) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _sqdist(a, b):
-    d = jnp.sum(a * a, axis=-1)[:, None] + jnp.sum(b * b, axis=-1)[None, :] - 2.0 * a @ b.T
-    return jnp.maximum(d, 0.0)
+    """``(n, m)`` squared distances of the rows of ``a (n, d)`` and ``b (m, d)``, summed over the
+    ``d`` columns elementwise (exactly 0 on coinciding rows; no matrix product, whose gradient
+    would contract over ``n`` or ``m``)."""
+    diff = a[:, None, :] - b[None, :, :]
+    return jnp.sum(diff * diff, axis=-1)
+
+
+def _inner(a, b):
+    """``(n, m)`` inner products of the rows of ``a (n, d)`` and ``b (m, d)`` (``a @ b.T``, as an
+    elementwise sum over the ``d`` columns, for the reason of :func:`_sqdist`)."""
+    return jnp.sum(a[:, None, :] * b[None, :, :], axis=-1)
+
+
+def _matmul(a, b):
+    """``a (m, k) @ b (k, n)`` with the sum over ``k`` in a fixed order: blocks of :data:`K_BLOCK`
+    (zero-padded), one dot each, then the block products summed one after the other. XLA's CPU
+    dot with a long contraction rounds differently with another number of threads."""
+    k = a.shape[-1]
+    if k <= K_BLOCK:
+        return a @ b
+    blocks = -(-k // K_BLOCK)
+    pad = blocks * K_BLOCK - k
+    ab = jnp.pad(a, ((0, 0), (0, pad))).reshape(a.shape[0], blocks, K_BLOCK).transpose(1, 0, 2)
+    bb = jnp.pad(b, ((0, pad), (0, 0))).reshape(blocks, K_BLOCK, b.shape[1])
+
+    def add(acc, blk):
+        return acc + blk[0] @ blk[1], None
+
+    out, _ = lax.scan(add, ab[0] @ bb[0], (ab[1:], bb[1:]))
+    return out
 
 
 def _obs_kernel(log_obs, a, b):
@@ -91,16 +137,46 @@ def _obs_kernel(log_obs, a, b):
 
 
 def _dyn_kernel(log_dyn, a, b):
-    return jnp.exp(log_dyn[0]) * jnp.exp(-0.5 * jnp.exp(log_dyn[1]) * _sqdist(a, b)) + jnp.exp(log_dyn[2]) * a @ b.T
+    return (jnp.exp(log_dyn[0]) * jnp.exp(-0.5 * jnp.exp(log_dyn[1]) * _sqdist(a, b))
+            + jnp.exp(log_dyn[2]) * _inner(a, b))
+
+
+@jax.custom_vjp
+def gp_fit_terms(k, targets):
+    """``0.5 * c * ln|K| + 0.5 * tr(K^-1 T T^T)`` for a symmetric positive definite ``K (n, n)`` and
+    targets ``T (n, c)``, from the Cholesky factor of ``K``.
+
+    Its gradient is the closed form :math:`\\bar K = \\tfrac12(cK^{-1} - AA^\\top)`,
+    :math:`\\bar T = A` with :math:`A = K^{-1}T` (symmetrised, as ``K`` enters only through its
+    symmetric part), all from triangular solves; JAX's autodiff of the Cholesky would multiply
+    ``n x n`` matrices, a contraction over ``n`` whose rounding depends on the thread count.
+    """
+    return _gp_fit_fwd(k, targets)[0]
+
+
+def _gp_fit_fwd(k, targets):
+    chol = jnp.linalg.cholesky(k)
+    white = solve_triangular(chol, targets, lower=True)  # tr(K^-1 T T^T) = |L^-1 T|_F^2
+    value = targets.shape[1] * jnp.sum(jnp.log(jnp.diagonal(chol))) + 0.5 * jnp.sum(white * white)
+    return value, (chol, white)
+
+
+def _gp_fit_bwd(res, g):
+    chol, white = res
+    n, c = white.shape
+    alpha = solve_triangular(chol, white, lower=True, trans=1)            # K^-1 T
+    k_inv = cho_solve((chol, True), jnp.eye(n, dtype=chol.dtype))
+    gk = 0.5 * (c * k_inv - _matmul(alpha, alpha.T))
+    return g * 0.5 * (gk + gk.T), g * alpha
+
+
+gp_fit_terms.defvjp(_gp_fit_fwd, _gp_fit_bwd)
 
 
 def _gp_fit_terms(kernel, log_h, noise_log_precision, x, targets, jitter):
-    """``(0.5 * ncol * ln|K| + 0.5 * tr(K^-1 T T^T))`` for K = kernel(x, x) + noise I."""
+    """:func:`gp_fit_terms` for K = kernel(x, x) + noise I."""
     k = kernel(log_h, x, x) + (jnp.exp(-noise_log_precision) + jitter) * jnp.eye(x.shape[0], dtype=x.dtype)
-    chol = jnp.linalg.cholesky(k)
-    half_logdet = jnp.sum(jnp.log(jnp.diagonal(chol)))
-    white = solve_triangular(chol, targets, lower=True)  # tr(K^-1 T T^T) = |L^-1 T|_F^2
-    return targets.shape[1] * half_logdet + 0.5 * jnp.sum(white * white)
+    return gp_fit_terms(k, targets)
 
 
 def neg_log_posterior(params: GPDMParams, y, in_idx, out_idx, first_idx, dynamics_weight, jitter):
@@ -117,7 +193,7 @@ def _unflatten(theta, num_frames: int, latent_dim: int) -> GPDMParams:
     return GPDMParams(theta[:k].reshape(num_frames, latent_dim), theta[k:k + 3], theta[k + 3:k + 7])
 
 
-@partial(jax.jit, static_argnames=("latent_dim",))
+@jit(static_argnames=("latent_dim",))
 def _train_value_and_grad(theta, y, in_idx, out_idx, first_idx, dynamics_weight, jitter, *, latent_dim: int):
     def f(th):
         return neg_log_posterior(_unflatten(th, y.shape[0], latent_dim), y, in_idx, out_idx, first_idx,
@@ -139,7 +215,7 @@ class _Predictor(NamedTuple):
     log_dyn: jax.Array
 
 
-@jax.jit
+@jit
 def _make_predictor(params: GPDMParams, y, in_idx, out_idx, jitter) -> _Predictor:
     x = params.latents
     eye_n = jnp.eye(x.shape[0], dtype=x.dtype)
@@ -158,7 +234,7 @@ def _predict_obs(pred: _Predictor, z):
     ks = _obs_kernel(pred.log_obs, z, pred.latents)
     v = solve_triangular(pred.obs_chol, ks.T, lower=True)
     var = jnp.exp(pred.log_obs[0]) - jnp.sum(v * v, axis=0) + jnp.exp(-pred.log_obs[2])
-    return ks @ pred.obs_alpha, jnp.maximum(var, jnp.exp(-pred.log_obs[2]))
+    return _matmul(ks, pred.obs_alpha), jnp.maximum(var, jnp.exp(-pred.log_obs[2]))
 
 
 def _predict_dyn(pred: _Predictor, z):
@@ -167,7 +243,7 @@ def _predict_dyn(pred: _Predictor, z):
     v = solve_triangular(pred.dyn_chol, ks.T, lower=True)
     prior = jnp.exp(pred.log_dyn[0]) + jnp.exp(pred.log_dyn[2]) * jnp.sum(z * z, axis=-1)
     var = prior - jnp.sum(v * v, axis=0) + jnp.exp(-pred.log_dyn[3])
-    return ks @ pred.dyn_alpha, jnp.maximum(var, jnp.exp(-pred.log_dyn[3]))
+    return _matmul(ks, pred.dyn_alpha), jnp.maximum(var, jnp.exp(-pred.log_dyn[3]))
 
 
 def reconstruction_objective(pred: _Predictor, z, y, observed, valid):
@@ -183,18 +259,18 @@ def reconstruction_objective(pred: _Predictor, z, y, observed, valid):
     return fit + dyn + 0.5 * jnp.sum(z[0] ** 2)
 
 
-@jax.jit
+@jit
 def _recon_value_and_grad(flat_z, pred: _Predictor, y, observed, valid):
     shape = (y.shape[0], pred.latents.shape[1])
     return jax.value_and_grad(lambda f: reconstruction_objective(pred, f.reshape(shape), y, observed, valid))(flat_z)
 
 
-@jax.jit
+@jit
 def _predict_frames(pred: _Predictor, z):
     return _predict_obs(pred, z)[0]
 
 
-@jax.jit
+@jit
 def _generate(pred: _Predictor, z0, noise):
     """Latent rollouts from ``z0 (N, d)``; ``noise (N, T, d)`` standard normals scaled by the predictive
     std (zeros for mean prediction). Returns frames ``(N, T, D)`` (centred)."""
@@ -223,8 +299,11 @@ class GPDM(Baseline):
             all by the same fraction).
         dynamics_weight: :math:`\\lambda`; ``None`` means the balanced choice ``D / d``.
         jitter: added to kernel diagonals; ``None`` means 1e-6 in float64, 1e-4 in float32.
-        seed: accepted for the common interface; fitting (PCA start, L-BFGS) is deterministic and
-            :meth:`sample` takes its own seed.
+        seed: seed of the start of training: a Gaussian perturbation of standard deviation
+            :data:`INIT_NOISE` added to the unit-variance PCA latents (``numpy.random.default_rng(seed)``).
+            L-BFGS-B is deterministic from there, so two seeds end at different (nearby or
+            equally good) optima and the same seed gives the same model, bit for bit, whatever
+            the number of cores. :meth:`sample` takes its own seed.
 
     References:
         Wang, Fleet & Hertzmann (2008), "Gaussian process dynamical models for human motion",
@@ -308,10 +387,13 @@ class GPDM(Baseline):
         d = self.latent_dim
         if d > d_obs:
             raise InvalidValueError(f"GPDM latent_dim={d} exceeds the {d_obs} data channels")
-        # PCA initialisation, scaled to unit variance per latent dimension.
-        u, s, _ = np.linalg.svd(y, full_matrices=False)
+        # PCA initialisation, scaled to unit variance per latent dimension, plus the seeded
+        # perturbation (the SVD runs single-threaded: the same bits whatever the cores).
+        with blas_single_thread():
+            u, s, _ = np.linalg.svd(y, full_matrices=False)
         x0 = u[:, :d] * s[:d]
         x0 = x0 / np.maximum(x0.std(axis=0), 1e-12)
+        x0 = x0 + INIT_NOISE * np.random.default_rng(self.seed).standard_normal(x0.shape)
         theta0 = np.concatenate([x0.ravel(), np.log([1.0, 1.0, 100.0]), np.log([1.0, 1.0, 0.1, 100.0])])
         bounds = [(None, None)] * (n * d) + [(-_LOG_BOUND, _LOG_BOUND)] * 7
         ins, outs, firsts = sequence_pairs(lengths)

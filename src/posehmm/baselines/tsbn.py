@@ -31,7 +31,7 @@ about 1.9 MB a path: 1024 paths peaked at 2 GB and 100 000 would need about 190 
 from __future__ import annotations
 
 import math
-from functools import partial
+from functools import lru_cache
 from typing import NamedTuple
 
 import jax
@@ -44,7 +44,7 @@ from ..errors import InvalidValueError, ModelFileError
 from ..hmm.batch import pad_batch
 from ..configs.baselines import TSBNConfig
 from ..registry import register_kind
-from .common import Baseline, as_key, check_sample_args, check_sequences, float_dtype, timer
+from .common import Baseline, as_key, check_sample_args, check_sequences, float_dtype, jit, timer
 
 __all__ = ["TSBN", "TSBNParams", "init_params", "log_weights", "exact_bound", "exact_log_likelihood", "BOUND_CHUNK"]
 
@@ -180,7 +180,13 @@ def _surrogate(p: TSBNParams, x, mask, uniforms):
     return jnp.mean(lp - jax.lax.stop_gradient(lq) + centred * lq), jnp.mean(signal)
 
 
-@partial(jax.jit, static_argnames=("optimizer",))
+@lru_cache(maxsize=16)
+def _optimizer(learning_rate: float, clip: float) -> optax.GradientTransformation:
+    # One object per setting: the (static) optimizer of _train_step then compiles once, not per fit.
+    return optax.chain(optax.clip_by_global_norm(clip), optax.adam(learning_rate))
+
+
+@jit(static_argnames=("optimizer",))
 def _train_step(params, opt_state, x, mask, uniforms, optimizer):
     frames = jnp.sum(mask).astype(x.dtype)
 
@@ -194,7 +200,7 @@ def _train_step(params, opt_state, x, mask, uniforms, optimizer):
     return optax.apply_updates(params, updates), opt_state, bound
 
 
-@jax.jit
+@jit
 def _iw_bound(params, x, mask, uniforms):
     """Importance-weighted bound per sequence: ``x (N, T, D)``, ``uniforms (N, K, T, H)`` -> ``(N,)``."""
     def one(xn, mn, un):
@@ -204,7 +210,7 @@ def _iw_bound(params, x, mask, uniforms):
     return jax.vmap(one)(x, mask, uniforms)
 
 
-@partial(jax.jit, static_argnames=("chunk",))
+@jit(static_argnames=("chunk",))
 def _iw_bound_chunked(params, x, mask, key, num_samples, *, chunk: int):
     """:func:`_iw_bound` with ``num_samples`` paths per sequence drawn ``chunk`` at a time (block ``c``:
     ``uniform(fold_in(key, c), (N, chunk, T, H))``, paths past ``num_samples`` in the last block left
@@ -223,7 +229,7 @@ def _iw_bound_chunked(params, x, mask, key, num_samples, *, chunk: int):
     return acc - jnp.log(num_samples.astype(x.dtype))
 
 
-@partial(jax.jit, static_argnames=("num_iters",))
+@jit(static_argnames=("num_iters",))
 def _reconstruct(params, x, observed, fill, *, num_iters: int):
     """Fixed point: mean-field recognition probabilities given the filled frames, then each frame's
     generative mean replaces the hidden entries."""
@@ -245,7 +251,7 @@ def _reconstruct(params, x, observed, fill, *, num_iters: int):
     return out
 
 
-@partial(jax.jit, static_argnames=("num_timesteps",))
+@jit(static_argnames=("num_timesteps",))
 def _sample(params, key, num_timesteps: int):
     hdim, d = params.b.shape[0], params.c.shape[0]
     std = jnp.exp(0.5 * _log_var(params))
@@ -335,7 +341,7 @@ class TSBN(Baseline):
         key = jax.random.PRNGKey(self.seed)
         k_init, k_train = jax.random.split(key)
         params = init_params(k_init, self.num_hidden, d, scale=self.init_scale, dtype=dtype)
-        optimizer = optax.chain(optax.clip_by_global_norm(self.clip), optax.adam(self.learning_rate))
+        optimizer = _optimizer(float(self.learning_rate), float(self.clip))
         opt_state = optimizer.init(params)
         b = min(self.batch_size, n)
         steps = -(-n // b)
