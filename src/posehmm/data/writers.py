@@ -8,6 +8,7 @@ A motion on an ASF skeleton can also be exported as BVH (:func:`asf_to_bvh`), wh
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,22 @@ from .rotations import axis_frame, matrices_to_euler, rotation_matrices
 from .skeleton import DOF_TO_BVH_CHANNEL, AsfSkeleton, BvhJoint, BvhSkeleton
 
 __all__ = ["write_asf", "write_amc", "write_bvh", "asf_to_bvh", "format_asf", "format_amc", "format_bvh"]
+
+
+_TRAILING_ZERO = re.compile(r"\.0(?=, |$)")
+
+
+def _texts(x: np.ndarray, precision: int | None) -> list[str]:
+    """The text of every entry of ``x``, row-major, as :func:`_number` writes it: without
+    ``precision`` the C ``repr`` of the whole list at once (the shortest round-trip text, a
+    trailing ``.0`` dropped by one regular expression), about 5x faster than a call per number."""
+    values = np.asarray(x, np.float64).ravel().tolist()
+    if precision is not None:
+        f = _number(precision)
+        return [f(v) for v in values]
+    if not values:
+        return []
+    return _TRAILING_ZERO.sub("", repr(values)[1:-1]).split(", ")
 
 
 def _number(precision: int | None):
@@ -110,16 +127,19 @@ def format_amc(motion: Motion, skeleton: AsfSkeleton | None = None, *, asf_name:
     x = motion.channels
     if not np.isfinite(x).all():
         raise InvalidValueError("motion channels must be finite to write an AMC file")
-    f = _number(precision)
+    if precision is not None and int(precision) < 1:
+        raise InvalidValueError(f"precision must be >= 1 significant digits, got {precision}")
     columns = _asf_columns(motion, skeleton)
     unit = motion.meta.get("angle_unit", skeleton.angle_unit)
     first = int(motion.meta.get("first_frame", 1))
     out = [f"#!OML:ASF {asf_name}", ":FULLY-SPECIFIED", ":RADIANS" if unit == "rad" else ":DEGREES"]
-    text = [[f(v) for v in row] for row in x.tolist()]
-    for t, row in enumerate(text):
-        out.append(str(first + t))
-        for seg, cols in columns:
-            out.append(seg + " " + " ".join(row[c] for c in cols))
+    # One template per frame: its number, then "segment v v v" per segment (the values in segment order).
+    order = [c for _, cols in columns for c in cols]
+    width = len(order)
+    template = "\n".join(["{}"] + [seg.replace("{", "{{").replace("}", "}}") + (" {}" * len(cols) if cols else " ")
+                                   for seg, cols in columns])
+    text = _texts(x[:, order], precision)
+    out += [template.format(first + t, *text[t * width:(t + 1) * width]) for t in range(x.shape[0])]
     out.append("")
     return "\n".join(out)
 
@@ -268,7 +288,8 @@ def format_bvh(motion: Motion, skeleton: BvhSkeleton | None = None, *, precision
     if not (isinstance(frame_time, float) and abs(1.0 / frame_time - motion.frame_rate) <= 1e-9 * motion.frame_rate):
         frame_time = 1.0 / motion.frame_rate
     out += ["MOTION", f"Frames: {x.shape[0]}", f"Frame Time: {repr(float(frame_time))}"]
-    out += [" ".join(f(v) for v in row) for row in x.tolist()]
+    text, width = _texts(x, precision), x.shape[1]
+    out += [" ".join(text[t * width:(t + 1) * width]) for t in range(x.shape[0])]
     out.append("")
     return "\n".join(out)
 
