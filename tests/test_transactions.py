@@ -150,9 +150,13 @@ def test_a_failing_command_leaves_none_of_its_outputs(tmp_path, capsys, monkeypa
 # ----------------------------------------------------------------------------------- folders replaced
 
 @pytest.mark.parametrize("exchange", [True, False])
-def test_a_folder_being_replaced_is_never_missing(tmp_path, monkeypatch, exchange):
+def test_a_folder_being_replaced_is_never_missing(tmp_path, monkeypatch, exchange, request):
     """A signal between the renames of a folder replacement is held back until the new folder is in
     place: the path always holds the old folder or the new one, and nothing is left aside."""
+    # Python's own SIGINT handler, also where the suite was started as a background job (which
+    # starts with SIGINT ignored, and then no KeyboardInterrupt could arrive).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
     out = tmp_path / "out"
     out.mkdir()
     (out / "old.txt").write_text("old")
