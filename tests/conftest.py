@@ -6,10 +6,12 @@ import os
 from pathlib import Path
 
 # Persistent XLA compilation cache shared by the test process, its CLI subprocesses and later runs:
-# most of the suite's time is compilation of the same kernels.
+# most of the suite's time is compilation of the same kernels. Every program is cached, the small
+# ones too (measured from a cold cache, default suite then slow set: 269 s + 533 s with a 0.1 s
+# threshold, 223 s + 461 s with none; 39 MB of cache).
 _CACHE = Path(__file__).resolve().parents[1] / ".jax_cache"
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
