@@ -28,7 +28,8 @@ _TRAILING_ZERO = re.compile(r"\.0(?=, |$)")
 def _texts(x: np.ndarray, precision: int | None) -> list[str]:
     """The text of every entry of ``x``, row-major, as :func:`_number` writes it: without
     ``precision`` the C ``repr`` of the whole list at once (the shortest round-trip text, a
-    trailing ``.0`` dropped by one regular expression), about 5x faster than a call per number."""
+    trailing ``.0`` dropped by one regular expression) instead of a Python call per number (``precision``
+    is checked by :func:`_number`)."""
     values = np.asarray(x, np.float64).ravel().tolist()
     if precision is not None:
         f = _number(precision)
@@ -127,8 +128,6 @@ def format_amc(motion: Motion, skeleton: AsfSkeleton | None = None, *, asf_name:
     x = motion.channels
     if not np.isfinite(x).all():
         raise InvalidValueError("motion channels must be finite to write an AMC file")
-    if precision is not None and int(precision) < 1:
-        raise InvalidValueError(f"precision must be >= 1 significant digits, got {precision}")
     columns = _asf_columns(motion, skeleton)
     unit = motion.meta.get("angle_unit", skeleton.angle_unit)
     first = int(motion.meta.get("first_frame", 1))
