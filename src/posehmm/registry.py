@@ -182,13 +182,17 @@ _HMM_CONFIG = "posehmm.configs.hmm:HMMConfig"
 _EB_CONFIG = "posehmm.configs.hmm:EBConfig"
 _ADV_CONFIG = "posehmm.configs.adversarial:AdversarialConfig"
 
-RECOMMENDED = {"deltas": 2, "centre": True, "scale_floor": 1.0}
-"""The HMM family's recommended options: dynamic features with maximum-likelihood trajectories and the
-per-sequence standardisation (benchmarks/README.md: leave-one-subject-out walking, HHMM-M, Q = 10,
-3 seeds: cross-subject PCC 0.712 -> 0.767, RMSE 4.31 -> 3.58 degrees; docs/cross_subject.md)."""
+RECOMMENDED_HMM = {"deltas": 2, "subject_offset": True}
+"""The plain HMM's recommended options: dynamic features with maximum-likelihood trajectories
+(docs/trajectories.md) and the subject level (a learned offset per take; docs/cross_subject.md)."""
+RECOMMENDED = {**RECOMMENDED_HMM, "eb_expectations": True}
+"""HHMM-M's recommended options: the plain HMM's plus empirical Bayes from posterior expectations
+(benchmarks/subject_level.py, leave-one-subject-out walking, Q = 10, 3 seeds: cross-subject PCC 0.767
+with the per-sequence standardisation -> 0.773, RMSE 3.58 -> 3.41 degrees, samples' posture spread
+1.03x that of real windows; docs/cross_subject.md)."""
 
 declare("hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="HMM", configs=(_HMM_CONFIG,),
-        description="plain Gaussian HMM by Baum-Welch", recommended=RECOMMENDED)
+        description="plain Gaussian HMM by Baum-Welch", recommended=RECOMMENDED_HMM)
 declare("hhmm-m", "posehmm.models.hhmm:HHMM", label="HHMM-M", aliases=("ml",), configs=(_EB_CONFIG,),
         description="hierarchical HMM by maximum likelihood (Algorithm 1: MAP-EM + empirical Bayes)",
         recommended=RECOMMENDED)

@@ -1,7 +1,9 @@
 """The per-sequence transform of the HMM family: one invertible affine map per sequence and channel.
 
 ``x' = (x - mean) / scale``, with ``mean`` each channel's mean over the sequence's observed
-entries and ``scale`` 1 or, with a floor, ``max(observed std, scale_floor)``: it removes a
+entries and ``scale`` 1 or, with a floor, ``max(observed std, scale_floor)``; without ``centre``
+but with a floor it rescales about the mean and keeps it, ``x' = mean + (x - mean) / scale`` (the
+subject level of :class:`~posehmm.models.HHMM` then models the offsets). It removes a
 subject's constant posture offsets (and rescales its range of motion) before the states see the
 data, in the spirit of cepstral mean (and variance) normalisation. It is the ``centre`` /
 ``scale_floor`` option of :class:`~posehmm.models.GaussianHMM`, :class:`~posehmm.models.HHMM` and
@@ -75,7 +77,12 @@ class SequenceTransform(NamedTuple):
 
     @property
     def identity(self) -> bool:
-        return not self.centre
+        return not self.centre and not self.scale_floor > 0
+
+    @property
+    def keeps_mean(self) -> bool:
+        """Rescaling only (``scale_floor`` without ``centre``): the mean stays in the data."""
+        return not self.centre and self.scale_floor > 0
 
     def forward(self, x, observed=None) -> tuple[np.ndarray, Offset | None]:
         """``(x', offset)`` of one ``(T, D)`` sequence (NumPy, computed in float64, returned in ``x``'s
@@ -88,8 +95,8 @@ class SequenceTransform(NamedTuple):
         a = a.astype(np.float64)
         o = np.ones(a.shape, bool) if observed is None else np.asarray(observed, bool)
         mean, scale = affine_stats(np, a, o, float(self.scale_floor))
-        out = np.where(o, (a - mean) / scale, 0.0).astype(dtype)
-        return out, Offset(mean[0], scale[0])
+        out = (a - mean) / scale + (mean if self.keeps_mean else 0.0)
+        return np.where(o, out, 0.0).astype(dtype), Offset(mean[0], scale[0])
 
     def forward_batch(self, x, mask):
         """The transform of every sequence of a padded batch ``x (N, T, D)``, ``mask (N, T)`` (JAX,
@@ -100,11 +107,17 @@ class SequenceTransform(NamedTuple):
 
         w = jnp.broadcast_to(mask[..., None], x.shape)
         mean, scale = affine_stats(jnp, x, w, float(self.scale_floor))
-        return jnp.where(w, (x - mean) / scale, jnp.zeros_like(x))
+        out = (x - mean) / scale + (mean if self.keeps_mean else 0.0)
+        return jnp.where(w, out, jnp.zeros_like(x))
 
     def inverse(self, x, offset: Offset | None):
-        """A ``(T, D)`` array in the transformed coordinates back in the data's (``x * scale + mean``)."""
-        return x if offset is None else x * offset.scale + offset.mean
+        """A ``(T, D)`` array in the transformed coordinates back in the data's (``x * scale + mean``, or
+        ``mean + (x - mean) * scale`` when the mean was kept)."""
+        if offset is None:
+            return x
+        if self.keeps_mean:
+            return (x - offset.mean) * offset.scale + offset.mean
+        return x * offset.scale + offset.mean
 
     def log_jacobian(self, offsets, lengths) -> np.ndarray:
         """``(N,)`` :math:`T_n \\sum_d \\log s_{nd}`, the log-Jacobian of the rescaling (0 for the identity

@@ -170,10 +170,12 @@ def _kind_options(args, kind: str, out: Path) -> dict:
         raise InvalidValueError(f"{', '.join(names)}: only for {where}, not {kind}")
     given = dict(options)
     options = {**({} if args.paper else entry.recommended), **options}
-    if not options.get("centre"):
+    if given.get("centre") and "subject_offset" not in given:
+        options.pop("subject_offset", None)      # --centre asks for the transform instead of the subject level
+    if not options.get("centre") and not options.get("subject_offset"):
         if given.get("scale_floor") is not None:
-            raise InvalidValueError("--scale-floor: only with the per-sequence transform (--centre; --no-centre "
-                                    "and --paper turn it off)")
+            raise InvalidValueError("--scale-floor: only with the per-sequence transform (--centre) or the subject "
+                                    "level (--subject-offset); --paper turns both off")
         options.pop("scale_floor", None)
     if entry.checkpoints:
         options.update(resume=args.resume, checkpoint_dir=str(out.with_name(out.name + ".checkpoint")))
@@ -230,7 +232,9 @@ def run_fit(args) -> int:
 
     motions = load_motions(args.files, args.asf)
     pipeline = Pipeline.fit(motions, PreprocessConfig(target_fps=args.fps, window=args.window))
-    seqs = pipeline.transform_many(motions)
+    per_file = [pipeline.transform_many([m]) for m in motions]
+    seqs = [w for ws in per_file for w in ws]
+    groups = [i for i, ws in enumerate(per_file) for _ in ws]        # the windows of one file: one take
     if not seqs:
         raise InvalidValueError("preprocessing left no training sequence (files shorter than --window?)")
     short = [m for m in motions if pipeline.prepare(m)[0].num_frames < (args.window or 0)]
@@ -243,7 +247,7 @@ def run_fit(args) -> int:
     if registry.info(kind).uses_states and args.states > total:
         raise InvalidValueError(f"--states {args.states} exceeds the number of training frames ({total})")
     model = registry.create(kind, num_states=args.states, seed=args.seed, **options)
-    model.fit(seqs, progress=not args.quiet)
+    model.fit(seqs, progress=not args.quiet, **({"groups": groups} if model.accepts_groups else {}))
     model.data_info = {"files": [str(m.source) for m in motions] if args.files != [DEMO] else [DEMO],
                        "num_sequences": len(seqs), "num_frames": int(total),
                        "skeleton": skeleton_record(motions[0])}
@@ -256,6 +260,9 @@ def run_fit(args) -> int:
                "objective": info["objective"], "seconds": info["seconds"],
                "num_sequences": len(seqs), "num_frames": int(total), "emission_dim": int(seqs[0].shape[1]),
                "seed": args.seed, "model": str(out)}
+    hierarchy = model.hierarchy()
+    if hierarchy:
+        summary["hierarchy"] = hierarchy
     details = getattr(model.info, "details", None)
     if hasattr(details, "history"):  # hhmm-a: per-epoch D/G losses, D accuracy and diagnostics
         summary["history"] = details.history()

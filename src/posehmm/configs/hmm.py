@@ -36,6 +36,33 @@ GLOBAL_VARIANCE_HELP = ("with --deltas: scale each sampled channel about its mea
                         "samples the trajectory model as it is")
 
 
+SUBJECT_OFFSET_HELP = ("a subject level in the hierarchy: every take (file) has its own offset of the joint angles, "
+                       "shared by its states and windows, with a Gaussian prior learned by empirical Bayes; it is "
+                       "estimated inside MAP-EM for every new sequence and drawn from its prior for every sample (a new "
+                       "person). Replaces --centre (docs/cross_subject.md)")
+OFFSET_SHRINKAGE_HELP = ("with --subject-offset: shrink the offsets' prior covariance towards its diagonal by this "
+                         "weight (1: channels independent; below 1, a hidden joint's offset is predicted from the "
+                         "observed joints')")
+EB_EXPECTATIONS_HELP = ("empirical Bayes from posterior expectations rather than modes: s0^2 includes each sequence's "
+                        "posterior variance of its means and the Dirichlet is fitted to expected log transition "
+                        "probabilities (Algorithm 1 as printed uses the modes)")
+
+
+def subject_options():
+    """The subject level's fields: ``subject_offset``, ``offset_shrinkage``, ``min_offset_variance``."""
+    return (option(False, flag="--subject-offset", help=SUBJECT_OFFSET_HELP),
+            option(1.0, low=0.0, high=1.0, flag="--offset-shrinkage", metavar="W", help=OFFSET_SHRINKAGE_HELP),
+            option(1e-4, low=0.0, low_open=True))
+
+
+def _check_subject(config) -> None:
+    if config.subject_offset and config.centre:
+        from ..errors import InvalidValueError
+
+        raise InvalidValueError("subject_offset replaces centre (each take's offset is then learned rather than "
+                                "taken from its observed mean): use one of them")
+
+
 def global_variance_option():
     """The ``global_variance`` field: the samples' global-variance postfilter (with deltas)."""
     return option(True, flag="--global-variance", help=GLOBAL_VARIANCE_HELP)
@@ -61,7 +88,8 @@ def scale_floor_option():
 class HMMConfig:
     """Settings of :class:`~posehmm.models.gaussian_hmm.GaussianHMM` (JSON-serialisable): ``num_states``,
     Baum-Welch ``max_iter`` and relative ``tol``, variance floor ``min_variance``, k-means ``n_init``
-    and ``seed``; ``centre``, ``scale_floor``, ``deltas`` and ``global_variance`` as in :class:`EBConfig`."""
+    and ``seed``; ``centre``, ``scale_floor``, ``deltas``, ``global_variance`` and the subject level
+    (``subject_offset``, ``offset_shrinkage``, ``min_offset_variance``) as in :class:`EBConfig`."""
 
     num_states: int = option(10, low=1, high=MAX_STATES)
     max_iter: int = option(100, low=0, high=100_000)
@@ -73,9 +101,13 @@ class HMMConfig:
     scale_floor: float = scale_floor_option()
     deltas: int = deltas_option()
     global_variance: bool = global_variance_option()
+    subject_offset: bool = subject_options()[0]
+    offset_shrinkage: float = subject_options()[1]
+    min_offset_variance: float = subject_options()[2]
 
     def __post_init__(self):
         check(self)
+        _check_subject(self)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -126,6 +158,15 @@ class EBConfig:
             trajectories.
         global_variance: with deltas, samples pass the global-variance postfilter
             (:mod:`posehmm.models.trajectory_scale`).
+        subject_offset: the subject level: one offset :math:`b_g` of the static channels per take
+            (group of sequences), shared by all states, :math:`b_g \\sim \\mathcal N(0, S)`, MAP-estimated
+            inside MAP-EM and drawn from the prior for samples; ``S`` is learned by empirical Bayes from
+            the offsets' posterior means and covariances. Not with ``centre``.
+        offset_shrinkage: weight :math:`\\lambda` of ``S = (1 - \\lambda) \\hat S + \\lambda\\, \\mathrm{diag}\\hat S``.
+        min_offset_variance: floor added to the diagonal of ``S``.
+        eb_expectations: Step 4 from posterior expectations (the spread of the means includes their
+            posterior variances; the Dirichlet is fitted to expected log probabilities) instead of the
+            modes of Algorithm 1.
     """
 
     num_states: int = option(10, low=1, high=MAX_STATES)
@@ -148,9 +189,14 @@ class EBConfig:
     scale_floor: float = scale_floor_option()
     deltas: int = deltas_option()
     global_variance: bool = global_variance_option()
+    subject_offset: bool = subject_options()[0]
+    offset_shrinkage: float = subject_options()[1]
+    min_offset_variance: float = subject_options()[2]
+    eb_expectations: bool = option(False, flag="--eb-expectations", help=EB_EXPECTATIONS_HELP)
 
     def __post_init__(self):
         check(self)
+        _check_subject(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

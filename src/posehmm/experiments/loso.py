@@ -123,7 +123,7 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
     """Run the LOSO protocol on the CMU actions under ``data_dir``; returns a JSON-ready dict.
 
     ``results["runs"]`` holds one record per (action, fold, method, seed) with, per body part and
-    per test group (``same_subject``, ``cross_subject``), the scores of
+    per test group (``same_subject``, ``cross_subject``, and ``whole_take``: the cross-subject windows with the part hidden in every frame), the scores of
     :func:`~posehmm.experiments.protocol.evaluate_reconstruction` (``pcc``, ``mse``,
     ``rmse_deg``, ``num_constant_prediction_channels``, ``num_sequences``);
     ``results["summary"]`` their means (see :func:`loso_tables`).
@@ -193,6 +193,10 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
                             if seqs:
                                 r = evaluate_reconstruction(model, seqs, idx, degrees_per_unit=deg)
                                 rec["parts"][part][group] = {k: r[k] for k in (*METRICS, "num_sequences")}
+                        if tests["cross_subject"]:        # the part hidden in every frame (an occluded limb)
+                            r = evaluate_reconstruction(model, tests["cross_subject"], idx, frames="all",
+                                                        degrees_per_unit=deg)
+                            rec["parts"][part]["whole_take"] = {k: r[k] for k in (*METRICS, "num_sequences")}
                     if cfg.num_generated and getattr(model, "has_likelihood", False):
                         rec.update(_synthesis_and_likelihood(model, tests, cfg, seed))
                     runs.append(rec)
@@ -209,12 +213,10 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
 
 def _model_view(model, seqs: list[np.ndarray]) -> list[np.ndarray]:
     """``seqs`` in the coordinates a model's samples live in (its per-sequence transform, if any)."""
-    config = getattr(model, "config", None)
-    if not getattr(config, "centre", False):
+    transform = getattr(model, "transform", None)
+    if transform is None or transform.identity:
         return seqs
-    from ..transform import centre_on_observed
-
-    return [centre_on_observed(s, None, config.scale_floor)[0] for s in seqs]
+    return [transform.forward(s)[0] for s in seqs]
 
 
 def _synthesis_and_likelihood(model, tests: dict, cfg: LosoConfig, seed: int) -> dict:
@@ -289,6 +291,10 @@ def summarise(runs: list[dict]) -> dict:
     return out
 
 
+GROUPS = {"same_subject": "same-subject", "cross_subject": "cross-subject", "whole_take": "cross, whole take"}
+"""The test conditions of a run, in table order, with their table names."""
+
+
 def loso_tables(results: dict) -> str:
     """Markdown: per action, one row per method and test group, PCC / MSE / rmse_deg / constant
     tracks for each body part and their mean."""
@@ -296,7 +302,8 @@ def loso_tables(results: dict) -> str:
 
     lines = ["# posehmm leave-one-subject-out", "",
              "Train on all subjects but one; test on the held-out subject (cross-subject) and on held-out "
-             "trials of the training subjects (same-subject). First half of each test window hidden. "
+             "trials of the training subjects (same-subject). First half of each test window hidden; in the "
+             "whole-take rows, the part is hidden in every frame of the cross-subject windows. "
              "Cells: PCC / MSE (z-units) / RMSE (degrees), means over folds and seeds, / hidden tracks predicted "
              "as a constant, the total over folds, seeds (and parts, in the mean column) "
              f"({results['config']['num_states']} states, seeds {results['config']['seeds']}). Same-subject "
@@ -310,14 +317,14 @@ def loso_tables(results: dict) -> str:
         head = ["method", "test"] + [*PARTS, "mean"]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for method, groups in methods.items():
-            for group in ("same_subject", "cross_subject"):
+            for group in GROUPS:
                 if group not in groups:
                     continue
                 row = groups[group]
                 cells = [f"{row[p]['pcc']:.3f} / {row[p]['mse']:.3f} / {row[p]['rmse_deg']:.2f} / "
                          f"{int(row[p]['num_constant_prediction_channels'])}" if p in row else "–"
                          for p in (*PARTS, "mean")]
-                lines.append("| " + " | ".join([label(method), group.replace("_", "-"), *cells]) + " |")
+                lines.append("| " + " | ".join([label(method), GROUPS[group], *cells]) + " |")
         lines.append("")
         seeds = results.get("seed_summary", {}).get(action, {})
         if seeds:

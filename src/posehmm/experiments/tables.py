@@ -52,14 +52,18 @@ def kind_of(method: str) -> str:
     return method.removesuffix(RECOMMENDED_SUFFIX)
 
 
+OPTION_LABELS = {"scale_floor": "standardising", "subject_offset": "subject level",
+                 "eb_expectations": "EB from expectations"}
+"""Table wording of the recommended options."""
+
+
 def label(method: str) -> str:
     """The table label of a model kind (the registry's), of a paper-only row, of a kind with
     per-sequence centring (``"hhmm-m+centre"``), or of a kind run with its recommended options."""
     if method.endswith(RECOMMENDED_SUFFIX):
         opts = registry.info(kind_of(method)).recommended
         return label(kind_of(method)) + " (" + ", ".join(
-            "standardising" if k == "scale_floor" else f"deltas {v}" if k == "deltas" else k
-            for k, v in opts.items() if k != "centre") + ")"
+            OPTION_LABELS.get(k, k) if k != "deltas" else f"deltas {v}" for k, v in opts.items() if k != "centre") + ")"
     base, _, last = method.rpartition("+")
     if base and last[:1] == "d" and last[1:].isdigit():
         return label(base) + f" + deltas {last[1:]}"

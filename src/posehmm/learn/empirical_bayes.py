@@ -33,6 +33,7 @@ from ..params import HHMMHyper, SequenceParams, prior_mean
 from ..priors import dirichlet, gaussian
 from .init import kmeans_params
 from .map_em import MapEMResult, map_em
+from .subject import initial_offsets as _initial_offsets, offset_prior_update, shrink_covariance
 
 __all__ = ["EBConfig", "EBInfo", "fit_empirical_bayes", "initial_hyper", "hyper_update"]
 
@@ -62,6 +63,8 @@ class EBInfo(NamedTuple):
     map_em_iterations: list
     map_em_traces: list
     dirichlet_skipped: list
+    offset_cov: np.ndarray | None = None
+    offsets: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,9 +105,16 @@ def hyper_update(hyper: HHMMHyper, result: MapEMResult, centre, config: EBConfig
     eta_old = np.asarray(hyper.concentration, np.float64)
     eta = np.empty_like(eta_old)
     skipped = 0
+    mean_log = None
+    if config.eb_expectations:     # E[log a_n] under each sequence's posterior Dir(eta + expected counts)
+        from scipy.special import digamma
+
+        post = eta_old[None] + st.transitions
+        mean_log = (digamma(post) - digamma(post.sum(axis=-1, keepdims=True))).mean(axis=0)     # (Q, Q)
     for i in range(q):
         fit = dirichlet.fit_dirichlet(a[:, i, :], previous=eta_old[i], min_std=config.dirichlet_min_std,
-                                      max_precision=config.max_precision)
+                                      max_precision=config.max_precision,
+                                      mean_log=None if mean_log is None else mean_log[i])
         eta[i] = fit.concentration
         skipped += int(fit.skipped)
     if config.transition_update == "mode":
@@ -115,6 +125,10 @@ def hyper_update(hyper: HHMMHyper, result: MapEMResult, centre, config: EBConfig
         mu0, s0 = gaussian.moment_match_tied(mu[0], config.min_prior_variance)
     else:
         mu0, s0 = gaussian.moment_match(mu, config.min_prior_variance)
+        if config.eb_expectations:     # plus the mean posterior variance of each mu_nqd
+            noise_prec = np.exp(-2.0 * np.asarray(hyper.log_sigma, np.float64))
+            prior_prec = np.exp(-2.0 * np.asarray(hyper.prior_log_scale, np.float64))
+            s0 = s0 + (1.0 / (prior_prec + st.occupancy * noise_prec)).mean(axis=0)
 
     # eq. (21): one generalised-EM step for pi and sigma^2 from the last E-step statistics.
     pi = st.initial.sum(axis=0)
@@ -149,7 +163,8 @@ def _check_monotone(trace: np.ndarray, iters: int, dtype, where: str) -> None:
 
 def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None = None,
                         callback: Callable[[int, float], None] | None = None,
-                        dtype=None) -> tuple[tuple[HHMMHyper, SequenceParams], EBInfo]:
+                        dtype=None, groups=None, offset_dim: int | None = None
+                        ) -> tuple[tuple[HHMMHyper, SequenceParams], EBInfo]:
     """Fit the HHMM by Algorithm 1 (maximum likelihood of the joint-mode objective, eq. 18).
 
     Args:
@@ -158,6 +173,10 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
         init: optional starting hyperparameters (skips the k-means initialisation).
         callback: ``callback(iteration, objective)`` after every Step 3 (iteration 0 = initial).
         dtype: computation dtype (default: :func:`~posehmm.hmm.batch.default_dtype`).
+        groups: with ``config.subject_offset``, ``(N,)`` the take of each sequence (any hashable labels;
+            default: every sequence its own take); the sequences of a take share one offset.
+        offset_dim: with ``config.subject_offset``, the number ``S`` of leading channels the offset shifts
+            (the static channels; default all).
 
     Returns:
         ``((hyper, theta), info)``: the fitted :class:`HHMMHyper`, the training sequences'
@@ -176,8 +195,23 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     frames = np.concatenate([np.asarray(s, np.float64) for s in seqs])
     centre = jnp.asarray(frames.mean(axis=0), dtype)
     n = len(seqs)
+    offset_kw: dict = {}
+    group = None
+    if config.subject_offset:
+        s_dim = seqs[0].shape[1] if offset_dim is None else int(offset_dim)
+        group, raw = _initial_offsets(seqs, groups, s_dim)
+        offset_cov = shrink_covariance(np.cov(raw[np.unique(group)].T, bias=True).reshape(s_dim, s_dim)
+                                       if len(np.unique(group)) > 1 else np.zeros((s_dim, s_dim)), config)
+        start_offset = jnp.asarray(raw[group], dtype)
+        offset_kw = {"group": jnp.asarray(group, jnp.int32), "offset0": start_offset,
+                     "offset_prec": jnp.asarray(np.linalg.inv(offset_cov), dtype)}
+        # k-means on the frames with each take's raw offset removed (a subject-free start)
+        init_seqs = [np.concatenate([np.asarray(sq, np.float64)[:, :s_dim] - raw[group[i]],
+                                     np.asarray(sq, np.float64)[:, s_dim:]], axis=1) for i, sq in enumerate(seqs)]
+    else:
+        init_seqs = seqs
     if init is None:
-        hyper, cluster_means = initial_hyper(seqs, config, dtype)
+        hyper, cluster_means = initial_hyper(init_seqs, config, dtype)
     else:
         hyper = HHMMHyper(*(jnp.asarray(v, dtype) for v in init))
         if hyper.emission_dim != x.shape[-1]:
@@ -193,9 +227,13 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     observed = jnp.ones(x.shape, bool)   # all observed: shares the compiled MAP-EM with adapt/reconstruct
 
     # Step 3 (MAP-EM of every theta_n under the current prior), one compiled program for every call
-    step3 = partial(map_em, x=x, mask=mask, observed=observed, centre=centre, tol=config.map_em_tol,
-                    num_iters=config.map_em_iters, transition_update=config.transition_update,
-                    tie_means=config.tie_means)
+    def step3(h, theta0, offset0=None):
+        kw = dict(offset_kw)
+        if offset0 is not None:
+            kw["offset0"] = offset0
+        return map_em(h, theta0, x=x, mask=mask, observed=observed, centre=centre, tol=config.map_em_tol,
+                      num_iters=config.map_em_iters, transition_update=config.transition_update,
+                      tie_means=config.tie_means, **kw)
 
     def record(res):
         trace = np.asarray(res.trace)
@@ -221,8 +259,11 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     converged = False
     for _ in range(config.max_iter):
         new_hyper, nskip = hyper_update(hyper, res, centre, config)
+        if config.subject_offset:
+            offset_cov = offset_prior_update(hyper, res, centre, group, offset_kw["offset_prec"], config)
+            offset_kw["offset_prec"] = jnp.asarray(np.linalg.inv(offset_cov), dtype)
         theta0 = res.theta if config.warm_start else start_theta(new_hyper)
-        new_res = record(step3(new_hyper, theta0))
+        new_res = record(step3(new_hyper, theta0, res.offset if config.warm_start else None))
         skipped.append(nskip)
         hyper, res = new_hyper, new_res
         prev, cur = objective[-2], objective[-1]
@@ -230,5 +271,8 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
             converged = True
             break
     info = EBInfo(np.array(objective), np.array(loglik), len(objective) - 1, converged,
-                  time.perf_counter() - start, map_iters, map_traces, skipped)
+                  time.perf_counter() - start, map_iters, map_traces, skipped,
+                  offset_cov if config.subject_offset else None,
+                  np.asarray(res.offset, np.float64) if config.subject_offset else None)
     return (hyper, res.theta), info
+

@@ -106,6 +106,7 @@ class MotionModel:
         kind: the registry name stored in model files.
         hierarchical: per-sequence parameters drawn from a learned prior (``score`` can adapt them).
         has_likelihood: ``score`` gives a held-out log-likelihood.
+        accepts_groups: ``fit`` takes ``groups=``, the take (file) of each training sequence.
         info: the fit record (``info.summary()`` is JSON-ready), or None before ``fit``.
         preprocessing: the preprocessing pipeline as a JSON-ready dict, stored with the model.
         data_info: what it was trained on (files, counts, skeleton), stored with the model.
@@ -114,6 +115,7 @@ class MotionModel:
     kind: ClassVar[str] = ""
     hierarchical: ClassVar[bool] = False
     has_likelihood: ClassVar[bool] = True
+    accepts_groups: ClassVar[bool] = False
     info: Any = None
     preprocessing: dict | None = None
     data_info: dict | None = None
@@ -137,6 +139,11 @@ class MotionModel:
     def reconstruct(self, x, observed):  # pragma: no cover
         """Impute the entries of ``x (T, D)`` where ``observed`` is False (lists of both allowed)."""
         raise NotImplementedError
+
+    def hierarchy(self) -> dict:
+        """The state of the model's hierarchy as a JSON-ready dict (``fit --json`` reports it; {} for a
+        model without one)."""
+        return {}
 
     def to_file(self) -> tuple[dict, dict]:  # pragma: no cover
         """``(arrays, metadata)`` for :func:`posehmm.models.io.write_model_file`."""

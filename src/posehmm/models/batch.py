@@ -91,10 +91,11 @@ def restore(out, batch: Batch, transform: SequenceTransform, xs, observed) -> li
     NumPy array each, with the observed entries exactly as given in ``xs``."""
     out = np.asarray(out)
     rec = [out[i, : int(t)] for i, t in enumerate(batch.lengths)]
-    if batch.offsets is None:
-        return rec
+    offsets = batch.offsets if batch.offsets is not None else [None] * len(rec)
+    if observed is None:
+        return [transform.inverse(r, off) for r, off in zip(rec, offsets)]
     return [np.where(np.asarray(o, bool), np.asarray(x, np.float64), transform.inverse(r, off))
-            for r, off, x, o in zip(rec, batch.offsets, xs, observed)]
+            for r, off, x, o in zip(rec, offsets, xs, observed)]
 
 
 def require_mask(observed) -> None:

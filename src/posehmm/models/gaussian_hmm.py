@@ -34,6 +34,7 @@ from ..transform import SequenceTransform
 from . import dynamic
 from .trajectory_scale import (TrajectoryCalibration, fit_trajectory_scale, scaled_log_sigma,
                                training_global_variance)
+from .subject import SubjectLevel
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -48,7 +49,7 @@ def batch_log_likelihood(params: HMMParams, x, mask, observed) -> jax.Array:
 
 
 @register_kind("hmm")
-class GaussianHMM(TrajectoryCalibration, MotionModel):
+class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
     """Diagonal-Gaussian HMM fitted by Baum-Welch; the ``"hmm"`` baseline of method.md §6.
 
     Args: ``num_states``, ``dtype`` (as :class:`~posehmm.models.hhmm.HHMM`) and any :class:`HMMConfig` field.
@@ -56,6 +57,8 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
     Attributes (after ``fit`` or ``load``): ``params`` (:class:`~posehmm.hmm.HMMParams`), ``info``
     (:class:`~posehmm.models.hhmm.FitInfo`), ``kind = "hmm"``, ``preprocessing``, ``extra``.
     """
+
+    accepts_groups = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = HMMConfig(num_states=num_states, **config)
@@ -66,6 +69,10 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
         self.trajectory_gv: np.ndarray | None = None
         """With deltas: ``(D,)`` the training data's global variance, the target of the samples' postfilter."""
+        self.offset_cov: np.ndarray | None = None
+        """With ``subject_offset``: ``(D, D)`` the prior covariance of a take's offset."""
+        self.train_offsets: np.ndarray | None = None
+        """With ``subject_offset``: ``(N, D)`` the training sequences' MAP offsets (after ``fit`` only)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -109,31 +116,50 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         self._require_fitted()
         return self.params
 
-    def fit(self, sequences, *, callback=None, progress: bool = False) -> "GaussianHMM":
+    def fit(self, sequences, *, callback=None, progress: bool = False, groups=None) -> "GaussianHMM":
         """Baum-Welch from the k-means initialisation; returns ``self``.
 
         ``callback(iteration, log_likelihood)`` is called before every update; ``progress`` shows a bar.
+        ``groups``: with ``subject_offset``, the take of each sequence (as :meth:`HHMM.fit
+        <posehmm.models.HHMM.fit>`).
         """
         import time
 
         start = time.perf_counter()
         seqs = check_sequences(sequences)
-        if self.config.centre:
+        if not self.transform.identity:
             seqs = [self.transform.forward(s)[0] for s in seqs]
         statics = seqs
+        s_dim = seqs[0].shape[1]
         if self.config.deltas:
             seqs = dynamic.training_features(seqs, self.config.deltas)
             if any(s.shape[0] == 0 for s in seqs):
                 raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
-        pi, a, means, var = kmeans_params(seqs, c.num_states, seed=c.seed, n_init=c.n_init,
+        start_seqs = seqs
+        if c.subject_offset:      # k-means on the frames with each take's raw offset removed
+            from ..learn.subject import initial_offsets
+
+            group, raw = initial_offsets(seqs, groups, s_dim)
+            start_seqs = [np.concatenate([np.asarray(q, np.float64)[:, :s_dim] - raw[group[i]],
+                                          np.asarray(q, np.float64)[:, s_dim:]], axis=1) for i, q in enumerate(seqs)]
+        pi, a, means, var = kmeans_params(start_seqs, c.num_states, seed=c.seed, n_init=c.n_init,
                                           min_variance=c.min_variance)
         init = HMMParams(jnp.asarray(pi, dtype), jnp.asarray(a, dtype), jnp.asarray(means, dtype),
                          jnp.asarray(0.5 * np.log(var), dtype))
         x, mask, _ = prepare_batch(seqs, dtype)
-        if c.max_iter == 0:
+        self.offset_cov = self.train_offsets = None
+        if c.max_iter == 0 and not c.subject_offset:
             params, trace, conv = init, np.zeros(0), False
+        elif c.subject_offset:
+            from ..learn.subject import fit_em_with_offsets
+
+            with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress) as cb:
+                params, offsets, cov, trace, conv = fit_em_with_offsets(init, x, mask, groups, c, s_dim=s_dim,
+                                                                        seqs=seqs, callback=cb)
+            self.offset_cov, self.train_offsets = cov, offsets
+            statics = [np.asarray(q, np.float64) - b for q, b in zip(statics, offsets)]
         else:
             with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress) as cb:
                 params, info = fit_em(init, x, mask, num_iters=c.max_iter, tol=c.tol, min_variance=c.min_variance,
@@ -152,6 +178,30 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
     def transform(self) -> SequenceTransform:
         """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
         return SequenceTransform(self.config.centre, self.config.scale_floor)
+
+    def _dtype(self):
+        return self.params.means.dtype
+
+    def hierarchy(self) -> dict:
+        """The subject level's prior spread (:meth:`~posehmm.models.subject.SubjectLevel._offset_summary`; {} without)."""
+        self._require_fitted()
+        return self._offset_summary()
+
+    def _posture_params(self):
+        """``(A, means)`` of the model (:class:`~posehmm.models.subject.SubjectLevel`)."""
+        return self.params.transition_matrix, self.params.means
+
+    def _subject_offsets(self, b) -> np.ndarray:
+        """``(N, D)`` the MAP subject offsets of a static batch ``b`` (zeros without the subject level)."""
+        n = b.x.shape[0]
+        if not self.config.subject_offset:
+            return np.zeros((n, self.emission_dim))
+        from ..learn.subject import hmm_offsets
+
+        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        res = hmm_offsets(self.params, fb.x, fb.mask, fb.observed, self._offset_prec(),
+                          self._start_offsets(fb.x, fb.mask, fb.observed))
+        return np.asarray(res.offset, np.float64)
 
     def _batch(self, sequences, observed=None, *, features: bool = True):
         """The padded batch of the data (``features``: in the model's feature space, with deltas)."""
@@ -173,7 +223,13 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         """Per-frame log-likelihood :math:`\\log P(X_n)/T_n` (``adapt``/``num_samples``/``key`` are accepted and
         ignored, for API parity with :class:`~posehmm.models.hhmm.HHMM`)."""
         b = self._batch(sequences)
-        ll = batch_log_likelihood(self.params, b.x, b.mask, b.observed)
+        if self.config.subject_offset:      # at each take's MAP offset
+            from ..learn.subject import hmm_offsets
+
+            ll = hmm_offsets(self.params, b.x, b.mask, b.observed, self._offset_prec(),
+                             self._start_offsets(b.x, b.mask, b.observed)).log_likelihood
+        else:
+            ll = batch_log_likelihood(self.params, b.x, b.mask, b.observed)
         return make_score(np.asarray(ll) - self.transform.log_jacobian(b.offsets, b.lengths), b.lengths)
 
     def sample(self, key, num_sequences: int, num_timesteps: int, *, sequences: slice | None = None) -> Samples:
@@ -185,6 +241,12 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         """
         self._require_fitted()
         n, t = check_sample_args(num_sequences, num_timesteps)
+        key = as_key(key)
+        out = self._sample_frames(key, n, t, sequences)
+        return out._replace(x=self._with_offsets(out.x, key, n, sequences))     # each sample a new person
+
+    def _sample_frames(self, key, n: int, t: int, sequences) -> Samples:
+        """:meth:`sample` without the subject level's offsets."""
         if self.config.deltas:
             return self._sample_trajectories(key, n, t, sequences)
         if sequences is None:
@@ -222,14 +284,16 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         xs, obs, single = as_lists(x, observed)
         b = self._batch(xs, obs, features=False)
         theta = self._theta_batch(b.x.shape[0])
+        off = self._subject_offsets(b)
+        xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)      # each take's offset removed
         if self.config.deltas:
             out = dynamic.impute_trajectory(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
-                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self.config.deltas,
                                             em_iters=em_iters)
         else:
-            out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, b.x,
+            out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, xb,
                          b.mask, b.observed)
-        rec = restore(out, b, self.transform, xs, obs)
+        rec = restore(np.asarray(out) + off[:, None, :], b, self.transform, xs, obs)
         return rec[0] if single else rec
 
     def reconstruct_std(self, x, observed, *, adapt: bool = True):
@@ -242,6 +306,7 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         xs, obs, single = as_lists(x, observed)
         b = self._batch(xs, obs, features=False)
         theta = self._theta_batch(b.x.shape[0])
+        b = b._replace(x=b.x - jnp.asarray(self._subject_offsets(b)[:, None, :], b.x.dtype))
         std = dynamic.impute_std(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
                                  theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
         rec = dynamic.restore_std(std, b)
@@ -258,8 +323,12 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
             arrays["trajectory_scale"] = self._scale()
             if self.trajectory_gv is not None:
                 arrays["trajectory_gv"] = np.asarray(self.trajectory_gv, np.float64)
-        return arrays, {"num_states": self.params.num_states, "emission_dim": self.params.emission_dim,
-                        "config": self.config.to_dict(), "seed": self.config.seed}
+        meta = {"num_states": self.params.num_states, "emission_dim": self.params.emission_dim,
+                "config": self.config.to_dict(), "seed": self.config.seed}
+        if self.config.subject_offset:
+            arrays["offset_cov"] = np.asarray(self.offset_cov, np.float64)
+            meta["hierarchy"] = self._offset_summary()
+        return arrays, meta
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "GaussianHMM":
@@ -272,6 +341,10 @@ class GaussianHMM(TrajectoryCalibration, MotionModel):
         extra_arrays = trajectory_arrays_of(path, arrays, config)
         model = cls.from_params(params, info=file_fit_info(meta), **config)
         model.trajectory_scale, model.trajectory_gv = extra_arrays["trajectory_scale"], extra_arrays["trajectory_gv"]
+        if model.config.subject_offset:
+            from .io import offset_cov_of
+
+            model.offset_cov = offset_cov_of(path, arrays, d // (model.config.deltas + 1))
         return model
 
     def __repr__(self) -> str:

@@ -39,6 +39,7 @@ from ..transform import SequenceTransform
 from . import dynamic
 from .trajectory_scale import (TrajectoryCalibration, fit_trajectory_scale, scaled_log_sigma,
                                training_global_variance)
+from .subject import SubjectLevel
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
 
@@ -66,7 +67,7 @@ def _checked_hyper(hyper: HHMMHyper) -> HHMMHyper:
 
 
 @register_kind("hhmm-m")
-class HHMM(TrajectoryCalibration, MotionModel):
+class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
     """Hierarchical Gaussian HMM learned by Algorithm 1 (HHMM-M), in the spirit of hmmlearn.
 
     Args:
@@ -86,6 +87,7 @@ class HHMM(TrajectoryCalibration, MotionModel):
     """
 
     hierarchical = True
+    accepts_groups = True
 
     def __init__(self, num_states: int = 10, *, dtype=None, **config):
         self.config = EBConfig(num_states=num_states, **config)
@@ -98,6 +100,10 @@ class HHMM(TrajectoryCalibration, MotionModel):
         """With deltas: ``(D,)`` the trajectory covariance scale of samples (:mod:`posehmm.models.trajectory_scale`)."""
         self.trajectory_gv: np.ndarray | None = None
         """With deltas: ``(D,)`` the training data's global variance, the target of the samples' postfilter."""
+        self.offset_cov: np.ndarray | None = None
+        """With ``subject_offset``: ``(D, D)`` the prior covariance of a take's offset (the subject level)."""
+        self.train_offsets: np.ndarray | None = None
+        """With ``subject_offset``: ``(N, D)`` the training sequences' MAP offsets (after ``fit`` only)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -166,17 +172,42 @@ class HHMM(TrajectoryCalibration, MotionModel):
         """The bottom-layer HMM of one :math:`\\theta` (default: the prior mean)."""
         return hmm_params(self.hyper, self.prior_theta() if theta is None else theta)
 
+    def hierarchy(self) -> dict:
+        """The state of the hierarchy, JSON-ready (``fit --json`` and the model file report it).
+
+        * ``row_precision``: min / median / max over the states of the Dirichlet precision
+          :math:`\\sum_j \\eta_{qj}` (large: the sequences' transitions hardly differ);
+        * ``s0_over_sigma``: 10th / 50th / 90th percentiles of :math:`s_{0,qd} / \\sigma_{qd}` over the
+          static channels (small: the state means hardly vary between sequences);
+        * ``share_at_floor``: the share of the :math:`s_{0,qd}^2` within 1 % of their floor
+          (``min_prior_variance + prior_variance_floor * sigma^2``);
+        * with the subject level, ``offset_std``: 10th / 50th / 90th percentiles over the channels of
+          the prior standard deviation of a take's offset, in the model's units.
+        """
+        self._require_fitted()
+        d = self.emission_dim
+        prec = np.asarray(self.hyper.concentration, np.float64).sum(axis=1)
+        s0 = np.exp(np.asarray(self.hyper.prior_log_scale, np.float64))[:, :d]
+        sig = np.exp(np.asarray(self.hyper.log_sigma, np.float64))[:, :d]
+        floor = self.config.min_prior_variance + self.config.prior_variance_floor * sig ** 2
+        out = {"row_precision": [float(v) for v in (prec.min(), np.median(prec), prec.max())],
+               "s0_over_sigma": [float(v) for v in np.percentile(s0 / sig, [10, 50, 90])],
+               "share_at_floor": float(np.mean(s0 ** 2 <= 1.01 * floor))}
+        return {**out, **self._offset_summary()}
+
     # -- learning --------------------------------------------------------------------------------
 
-    def fit(self, sequences, *, callback=None, progress: bool = False) -> "HHMM":
+    def fit(self, sequences, *, callback=None, progress: bool = False, groups=None) -> "HHMM":
         """Fit by Algorithm 1 (:func:`~posehmm.learn.empirical_bayes.fit_empirical_bayes`); returns ``self``.
 
         Args:
             sequences: list of ``(T_n, D)`` arrays (or one ``(T, D)`` array).
             callback: ``callback(iteration, objective)`` after every outer iteration.
             progress: show a progress bar of the outer iterations on stderr.
+            groups: with ``subject_offset``, the take (file) of each sequence, any hashable labels:
+                windows of one take share its offset (default: every sequence its own take).
         """
-        if self.config.centre:
+        if not self.transform.identity:
             sequences = [self.transform.forward(s)[0] for s in check_sequences(sequences)]
         statics = sequences
         if self.config.deltas:
@@ -184,12 +215,18 @@ class HHMM(TrajectoryCalibration, MotionModel):
             sequences = dynamic.training_features(statics, self.config.deltas)
             if any(s.shape[0] == 0 for s in sequences):
                 raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
+        s_dim = check_sequences(statics)[0].shape[1]
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
-            (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype)
+            (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype,
+                                                       groups=groups, offset_dim=s_dim)
         self.hyper = hyper
         self.train_theta = theta
         self.tied_means = theta.means[0] if self.config.tie_means else None
         self.trajectory_scale = self.trajectory_gv = None
+        self.offset_cov = self.train_offsets = None
+        if self.config.subject_offset:
+            self.offset_cov, self.train_offsets = info.offset_cov, info.offsets
+            statics = [np.asarray(x, np.float64) - b for x, b in zip(check_sequences(statics), info.offsets)]
         if self.config.deltas:
             self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(hyper.initial_probs, jnp.asarray(theta.transition_matrix),
@@ -221,16 +258,33 @@ class HHMM(TrajectoryCalibration, MotionModel):
         return SequenceParams(jnp.broadcast_to(jnp.asarray(pm.transition_matrix, dtype), (n, q, q)),
                               jnp.broadcast_to(jnp.asarray(pm.means, dtype), (n, q, d)))
 
-    def _adapt_batch(self, x, mask, observed, num_iters: int | None):
+    def _posture_params(self):
+        """``(A, means)`` of the prior mean (:class:`~posehmm.models.subject.SubjectLevel`)."""
+        pt = self.prior_theta()
+        return pt.transition_matrix, pt.means
+
+    def _adapt_batch(self, x, mask, observed, num_iters: int | None, *, adapt_theta: bool = True):
         iters = self.config.map_em_iters if num_iters is None else int(num_iters)
         if iters < 0:
             raise InvalidValueError(f"num_iters must be >= 0, got {iters}")
         w = (mask[..., None] & observed).astype(x.dtype)
         cnt = jnp.sum(w, axis=(0, 1))
         centre = jnp.where(cnt > 0, jnp.sum(x * w, axis=(0, 1)) / jnp.where(cnt > 0, cnt, 1.0), 0.0)
+        offset0 = None
+        if self.config.subject_offset:
+            if iters == 0 and not adapt_theta:
+                iters = self.config.map_em_iters
+            offset0 = self._start_offsets(x, mask, observed)
         return map_em(self.hyper, self._theta_batch(x.shape[0]), x, mask, observed, centre, self.config.map_em_tol,
                       num_iters=iters, transition_update=self.config.transition_update, tie_means=False,
-                      fixed_means=self.tied_means is not None)
+                      fixed_means=self.tied_means is not None, offset_prec=self._offset_prec(),
+                      offset0=offset0, adapt_theta=adapt_theta)
+
+    def _offsets(self, res, n: int):
+        """``(N, D)`` NumPy offsets of a MAP-EM result (zeros without the subject level)."""
+        if not self.config.subject_offset:
+            return np.zeros((n, self.emission_dim))
+        return np.asarray(res.offset, np.float64)
 
     def adapt(self, x, observed=None, *, num_iters: int | None = None) -> SequenceParams:
         """MAP-EM of :math:`\\theta_n` for one new sequence under the learned prior.
@@ -276,6 +330,11 @@ class HHMM(TrajectoryCalibration, MotionModel):
                 raise InvalidValueError("score(num_samples > 0) needs a PRNG key")
             if int(num_samples) < 1:
                 raise InvalidValueError(f"num_samples must be >= 0, got {num_samples}")
+            if self.config.subject_offset:      # theta is marginalised; each take's offset is its MAP value
+                from ..learn.map_em import shifted
+
+                off = self._adapt_batch(x, mask, o, None, adapt_theta=False).offset
+                x = shifted(x, off)
             s = int(num_samples)
             draws = generator.sample_theta(key, self.hyper, s * n, self.tied_means)
             lls = np.stack([np.asarray(batch_log_likelihood(
@@ -286,6 +345,8 @@ class HHMM(TrajectoryCalibration, MotionModel):
             ll = top + np.log(np.exp(lls - top).mean(axis=0))
         elif adapt:
             ll = self._adapt_batch(x, mask, o, None).log_likelihood
+        elif self.config.subject_offset:        # the offsets still adapt; theta stays at the prior mean
+            ll = self._adapt_batch(x, mask, o, None, adapt_theta=False).log_likelihood
         else:
             ll = batch_log_likelihood(self.hyper, self._theta_batch(n), x, mask, o)
         return make_score(np.asarray(ll) - self.transform.log_jacobian(offsets, lengths), lengths)
@@ -314,6 +375,7 @@ class HHMM(TrajectoryCalibration, MotionModel):
                 scaled_log_sigma(self.hyper.log_sigma, self._scale(), self.config.deltas), first, order=self.config.deltas,
                 num_timesteps=num_timesteps))
             x = self._postfilter(x)
+        x = self._with_offsets(x, key, num_sequences, sequences)      # every sample a new person
         return Samples(x, states, theta)
 
     def reconstruct(self, x, observed, *, adapt: bool = True, em_iters: int = 0):
@@ -333,15 +395,16 @@ class HHMM(TrajectoryCalibration, MotionModel):
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
         b = self._batch(xs, obs, features=False)
-        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
-        theta = self._adapt_batch(fb.x, fb.mask, fb.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
+        theta, off = self._posterior_theta(b, adapt)
+        xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)      # the data with each take's offset removed
         if self.config.deltas:      # the maximum-likelihood trajectory (posehmm.models.dynamic)
             out = dynamic.impute_trajectory(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
-                                            theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self.config.deltas,
                                             em_iters=em_iters)
         else:
-            out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, b.x,
+            out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, xb,
                          b.mask, b.observed)
+        out = np.asarray(out) + off[:, None, :]
         rec = restore(out, b, self.transform, xs, obs)   # observed entries exactly as given, not x' s + m
         return rec[0] if single else rec
 
@@ -354,14 +417,24 @@ class HHMM(TrajectoryCalibration, MotionModel):
         require_mask(observed)
         xs, obs, single = as_lists(x, observed)
         b = self._batch(xs, obs, features=False)
-        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
-        theta = self._adapt_batch(fb.x, fb.mask, fb.observed, None).theta if adapt else self._theta_batch(b.x.shape[0])
+        theta, off = self._posterior_theta(b, adapt)
+        b = b._replace(x=b.x - jnp.asarray(off[:, None, :], b.x.dtype))
         std = dynamic.impute_std(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means,
                                  b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
         rec = dynamic.restore_std(std, b)
         if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
             rec = [r * np.sqrt(self._scale()) for r in rec]
         return rec[0] if single else rec
+
+    def _posterior_theta(self, b, adapt: bool):
+        """``(theta, offsets (N, D))`` for a static batch ``b``: MAP-adapted (when ``adapt``) or the prior
+        mean, and each sequence's MAP subject offset (zeros without the subject level)."""
+        n = b.x.shape[0]
+        if not adapt and not self.config.subject_offset:
+            return self._theta_batch(n), np.zeros((n, self.emission_dim))
+        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        res = self._adapt_batch(fb.x, fb.mask, fb.observed, None, adapt_theta=adapt)
+        return (res.theta if adapt else self._theta_batch(n)), self._offsets(res, n)
 
     # -- files -------------------------------------------------------------------------------------
 
@@ -376,13 +449,16 @@ class HHMM(TrajectoryCalibration, MotionModel):
             arrays["trajectory_scale"] = self._scale()
             if self.trajectory_gv is not None:
                 arrays["trajectory_gv"] = np.asarray(self.trajectory_gv, np.float64)
+        if self.config.subject_offset:
+            arrays["offset_cov"] = np.asarray(self.offset_cov, np.float64)
         return arrays, {"num_states": self.hyper.num_states, "emission_dim": self.hyper.emission_dim,
-                        "config": self.config.to_dict(), "seed": self.config.seed}
+                        "config": self.config.to_dict(), "seed": self.config.seed, "hierarchy": self.hierarchy()}
 
     @classmethod
     def from_file(cls, path, arrays: dict, meta: dict) -> "HHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
-        from .io import HYPER_ARRAYS, file_config, file_fit_info, require_arrays, trajectory_arrays_of
+        from .io import (HYPER_ARRAYS, file_config, file_fit_info, offset_cov_of, require_arrays,
+                         trajectory_arrays_of)
 
         q, d, config = file_config(path, meta, EBConfig)
         tied = "tied_means" in arrays
@@ -393,6 +469,8 @@ class HHMM(TrajectoryCalibration, MotionModel):
         model = cls.from_hyper(hyper, kind=meta.get("kind"), tied_means=arrays.get("tied_means"),
                                info=file_fit_info(meta), **config)
         model.trajectory_scale, model.trajectory_gv = extra_arrays["trajectory_scale"], extra_arrays["trajectory_gv"]
+        if model.config.subject_offset:
+            model.offset_cov = offset_cov_of(path, arrays, hyper.emission_dim // (model.config.deltas + 1))
         return model
 
     def __repr__(self) -> str:
@@ -422,6 +500,8 @@ class AdversarialHHMM(HHMM):
     per-epoch history is in ``extra`` (saved with the model).
     """
 
+    accepts_groups = False
+
     def __init__(self, num_states: int = 10, *, discriminator: str = "hmm", epochs: int = 120,
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
         from ..configs.adversarial import AdversarialConfig
@@ -432,6 +512,9 @@ class AdversarialHHMM(HHMM):
         super().__init__(num_states, dtype=dtype, **config)
         AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1), deltas=self.config.deltas,
                           **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
+        if self.config.subject_offset:
+            raise InvalidValueError("HHMM-A does not learn the subject level yet (subject_offset): its generator and "
+                                    "discriminator see the per-sequence transform (centre, scale_floor) instead")
         if self.config.tie_means:
             raise InvalidValueError("AdversarialHHMM learns the prior over per-sequence means; tie_means=True "
                                     "has none (fit an HHMM with tie_means instead)")

@@ -95,8 +95,9 @@ MAX_INFLATED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
 """Most entries a model file's zip directory may list."""
 _META_KEY = "__metadata__"
-_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means",) + TRAJECTORY_ARRAYS,
-                "hhmm-a": HYPER_ARRAYS + ("tied_means",) + TRAJECTORY_ARRAYS, "hmm": HMM_ARRAYS + TRAJECTORY_ARRAYS}
+_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means", "offset_cov") + TRAJECTORY_ARRAYS,
+                "hhmm-a": HYPER_ARRAYS + ("tied_means", "offset_cov") + TRAJECTORY_ARRAYS,
+                "hmm": HMM_ARRAYS + ("offset_cov",) + TRAJECTORY_ARRAYS}
 
 
 def _json_default(obj):
@@ -242,8 +243,38 @@ def _read_arrays(path: Path, archive: NpzArchive, kind: str, meta: dict) -> dict
     else:                                               # the HMM family: known names and shapes
         q, d = _dims(path, meta)
         shapes = _family_shapes(q, d)
+        if "offset_cov" in archive:
+            s = d // _file_windows(path, meta)
+            shapes["offset_cov"] = (s, s)
         keys = [k for k in names if k in archive] + [k for k in archive.keys() if k.startswith("extra.")]
     return {key: archive.read_array(key, shape=shapes.get(key)) for key in keys}
+
+
+def _file_windows(path, meta: dict) -> int:
+    """``deltas + 1`` of an HMM-family file's config (1 when absent), checked to be 1, 2 or 3."""
+    config = meta.get("config") or {}
+    deltas = config.get("deltas", 0) if isinstance(config, dict) else 0
+    if isinstance(deltas, bool) or not isinstance(deltas, int) or not 0 <= deltas <= 2:
+        raise ModelFileError(f"{path}: config deltas must be 0, 1 or 2, got {_short(deltas)}")
+    return deltas + 1
+
+
+def offset_cov_of(path, arrays: dict, s: int) -> np.ndarray:
+    """The subject level's ``(S, S)`` prior covariance of a model file, checked: present, floating
+    point, finite, symmetric and positive definite."""
+    a = arrays.get("offset_cov")
+    if a is None:
+        raise ModelFileError(f"{path}: missing array 'offset_cov' (the config has subject_offset)")
+    if a.shape != (s, s):
+        raise ModelFileError(f"{path}: array 'offset_cov' has shape {a.shape}, expected {(s, s)}")
+    a = np.asarray(a, np.float64) if a.dtype.kind == "f" else None
+    if a is None or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, rtol=1e-10, atol=0.0):
+        raise ModelFileError(f"{path}: array 'offset_cov' must be a finite symmetric floating-point matrix")
+    try:
+        np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        raise ModelFileError(f"{path}: array 'offset_cov' is not positive definite") from None
+    return a
 
 
 def _family_shapes(q: int, d: int) -> dict[str, tuple[int, ...]]:

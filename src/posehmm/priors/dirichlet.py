@@ -166,7 +166,7 @@ class DirichletFit(NamedTuple):
 
 
 def fit_dirichlet(probs, *, previous=None, max_iter: int = 30, tol: float = 1e-3,
-                  min_std: float = 1e-3, max_precision: float = 1e6) -> DirichletFit:
+                  min_std: float = 1e-3, max_precision: float = 1e6, mean_log=None) -> DirichletFit:
     """Maximum-likelihood Dirichlet concentrations from ``N`` probability vectors (Minka's fixed point).
 
     Iterates :math:`\\eta_j \\leftarrow \\psi^{-1}(\\psi(\\sum_k \\eta_k) + \\overline{\\log p_j})`
@@ -180,6 +180,9 @@ def fit_dirichlet(probs, *, previous=None, max_iter: int = 30, tol: float = 1e-3
     Args:
         probs: ``(N, K)`` probability vectors (rows sum to 1).
         previous: ``(K,)`` current concentrations (used when skipping, and as the fallback start).
+        mean_log: ``(K,)`` the sufficient statistic :math:`\\overline{\\log p_j}` to fit instead of the mean
+            log of ``probs`` (e.g. expected log probabilities under each vector's posterior Dirichlet,
+            as variational Bayes fits LDA's :math:`\\alpha`); ``probs`` then only give the start and the skip test.
 
     Returns:
         :class:`DirichletFit`.
@@ -210,7 +213,9 @@ def fit_dirichlet(probs, *, previous=None, max_iter: int = 30, tol: float = 1e-3
         eta = fallback_start()
         return DirichletFit(_cap(eta, max_precision), 0, False, True)
 
-    log_p_bar = np.log(p).mean(axis=0)
+    log_p_bar = np.log(p).mean(axis=0) if mean_log is None else np.asarray(mean_log, np.float64)
+    if log_p_bar.shape != (k,) or not np.all(np.isfinite(log_p_bar)):
+        raise InvalidValueError(f"mean_log must be ({k},) finite, got {log_p_bar}")
     eta = moment_match(p)
     if eta is None or not np.all(np.isfinite(eta)) or np.any(eta <= 0):
         eta = fallback_start()
