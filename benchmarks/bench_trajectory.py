@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 
-def model(deltas: int, q: int, d: int, seed: int = 0):
+def model(deltas: int, q: int, d: int, seed: int = 0, subject: bool = False):
     import jax.numpy as jnp
 
     from posehmm.models import GaussianHMM
@@ -30,7 +30,10 @@ def model(deltas: int, q: int, d: int, seed: int = 0):
     k = deltas + 1
     params = HMMParams(jnp.asarray(rng.dirichlet(np.ones(q))), jnp.asarray(rng.dirichlet(np.ones(q) * 5, size=q)),
                        jnp.asarray(rng.normal(size=(q, k * d))), jnp.asarray(rng.normal(scale=0.2, size=(q, k * d))))
-    return GaussianHMM.from_params(params, deltas=deltas)
+    m = GaussianHMM.from_params(params, deltas=deltas, subject_offset=subject)
+    if subject:                                 # the subject level: a take's offset, prior N(0, 0.5 I)
+        m.offset_cov = 0.5 * np.eye(d)
+    return m
 
 
 def best_of(calls: dict, repeats: int) -> dict:
@@ -55,6 +58,9 @@ def main() -> None:
     ap.add_argument("--channels", type=int, default=62)
     ap.add_argument("--states", type=int, default=10)
     ap.add_argument("--default-malloc", action="store_true", help="leave glibc's malloc settings")
+    ap.add_argument("--subject", action="store_true",
+                    help="give the deltas=2 model the subject level (posehmm fit's default): each window's offset "
+                         "is then MAP-estimated (up to 10 E-steps) before the imputation")
     args = ap.parse_args()
     from posehmm.runtime import enable_x64, tune_malloc
 
@@ -69,7 +75,7 @@ def main() -> None:
     every = [np.ones((t, d), bool) for _ in range(n)]
     for o in every:
         o[:, 1::2] = False                                    # every other channel, all frames
-    models = {deltas: model(deltas, args.states, d) for deltas in (0, 2)}
+    models = {deltas: model(deltas, args.states, d, subject=args.subject and deltas == 2) for deltas in (0, 2)}
     rows = (("reconstruct", lambda m: m.reconstruct(xs, part)), ("reconstruct (all)", lambda m: m.reconstruct(xs, every)),
             ("sample", lambda m: m.sample(0, n, t)))
     calls = {(name, deltas): (lambda f=f, m=m: f(m)) for name, f in rows for deltas, m in models.items()}
@@ -78,7 +84,8 @@ def main() -> None:
           f"malloc {'tuned' if tuned else 'default'}")
     for name, _ in rows:
         base, new = times[(name, 0)], times[(name, 2)]
-        print(f"{name:18s} frame-wise {base * 1e3:8.1f} ms   deltas=2 {new * 1e3:8.1f} ms   ratio {new / base:5.2f}x")
+        print(f"{name:18s} frame-wise {base * 1e3:8.1f} ms   deltas=2{' + subject' if args.subject else ''} "
+              f"{new * 1e3:8.1f} ms   ratio {new / base:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ import numpy as np
 PARTS = ("left_leg", "right_arm")
 
 MODELS = {
+    "hhmm-m, the paper's (--paper)": ("hhmm-m", {}),
     "hhmm-m d2 standardise (default before)": ("hhmm-m", dict(deltas=2, centre=True, scale_floor=1.0)),
     "hhmm-m d2 centre": ("hhmm-m", dict(deltas=2, centre=True)),
     "hhmm-m d2 subject": ("hhmm-m", dict(deltas=2, subject_offset=True)),
@@ -61,6 +62,12 @@ MODELS["hhmm-m d2 subject + scale, window groups, S x100 at test"] = MODELS["hhm
 INFLATE["hhmm-m d2 subject + scale, window groups, S x100 at test"] = 100.0
 MODELS["hhmm-m d2 subject, window groups"] = MODELS["hhmm-m d2 subject"]
 
+DEFAULT_SET = ("hhmm-m, the paper's (--paper)", "hhmm-m d2 centre", "hhmm-m d2 standardise (default before)",
+               "hhmm-m d2 standardise + eb-exp", "hhmm-m d2 subject + eb-expectations", "hmm d2 standardise",
+               "hmm d2 subject")
+"""What the docs' table shows: the paper's model, the per-sequence transforms, the subject level
+(``posehmm fit``'s default for HHMM-M: deltas 2, subject level, EB from expectations), and the plain HMM."""
+
 
 def posture_spread(xs) -> float:
     """Mean over channels of the std across sequences of each sequence's mean frame."""
@@ -74,7 +81,7 @@ def main() -> None:
     ap.add_argument("--actions", nargs="+", default=["walking"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0])
     ap.add_argument("--states", type=int, default=10)
-    ap.add_argument("--models", nargs="+", default=list(MODELS), help="names of MODELS to run")
+    ap.add_argument("--models", nargs="+", default=list(DEFAULT_SET), help="names of MODELS to run")
     ap.add_argument("--num-generated", type=int, default=60)
     args = ap.parse_args()
 
@@ -140,7 +147,7 @@ def main() -> None:
                                                                      frames="all"), degrees_per_unit=deg)
                         add(name, "whole_rmse", r["rmse_deg"])
                         add(name, "whole_pcc", r["pcc"])
-                    if not opts.get("centre"):     # samples in the data's coordinates
+                    if True:                       # samples in the data's coordinates, as real windows
                         gen = [np.asarray(x) for x in model.sample(1000 + seed, args.num_generated, 60).x]
                         add(name, "spread", posture_spread(gen) / posture_spread(real_all))
                     print(f"[{action}] -{fold.held_out} seed {seed} {name}: {time.perf_counter() - t0:.0f} s",

@@ -50,6 +50,10 @@ def main() -> None:
     ap.add_argument("--states", type=int, default=10)
     ap.add_argument("--deltas", type=int, default=2)
     ap.add_argument("--num-generated", type=int, default=60)
+    ap.add_argument("--transform", choices=("standardise", "subject"), default="standardise",
+                    help="standardise: the per-sequence transform (centre, scale floor 1; samples and real windows "
+                         "compared centred); subject: the subject level with EB from expectations, posehmm fit's "
+                         "default (samples and real windows in the data's coordinates)")
     ap.add_argument("--em-iters", type=int, default=0,
                     help="also score the deltas model's imputation after this many EM updates (Tokuda et al.)")
     args = ap.parse_args()
@@ -88,7 +92,9 @@ def main() -> None:
             held = [s for seqs in tests.values() for s in seqs]
             for seed in args.seeds:
                 t0 = time.perf_counter()
-                models = {d: HHMM(num_states=args.states, centre=True, scale_floor=1.0, deltas=d, seed=seed).fit(train)
+                opts = (dict(centre=True, scale_floor=1.0) if args.transform == "standardise"
+                        else dict(subject_offset=True, eb_expectations=True))
+                models = {d: HHMM(num_states=args.states, deltas=d, seed=seed, **opts).fit(train)
                           for d in (0, args.deltas)}
                 trip = {(d, g, p): reconstruct_hidden(models[d], seqs, groups[p])
                         for d in models for g, seqs in tests.items() if seqs for p in PARTS if groups.get(p)}
@@ -129,7 +135,7 @@ def main() -> None:
                     add(f"deltas={d}", "window_mmd", synthesis_scores(gen, ref)["mmd"]["windows"])
                 print(f"[{action}] -{fold.held_out} seed {seed}: {time.perf_counter() - t0:.0f} s", flush=True)
 
-        print(f"\n{action}: HHMM-M standardise, Q={args.states}, seeds {args.seeds}, mean of {' and '.join(PARTS)}, "
+        print(f"\n{action}: HHMM-M {args.transform}, Q={args.states}, seeds {args.seeds}, mean of {' and '.join(PARTS)}, "
               "over folds and seeds")
         keys = ("cross_pcc", "cross_rmse", "same_pcc", "same_rmse", "velocity_ratio", "window_mmd", "sigma")
         print("| model | " + " | ".join(keys) + " |")

@@ -126,23 +126,23 @@ def test_method_dispatch_is_extensible(monkeypatch):
 
 def test_fit_starts_from_the_recommended_settings_and_paper_gives_the_papers(tmp_path, capsys):
     """Without flags ``fit`` uses the kind's recommended options (registry); ``--paper`` the paper's
-    model; any flag given overrides either; ``--centre`` asks for the per-sequence transform instead of
-    the recommended subject level; ``--scale-floor`` needs one of them."""
+    model; any flag given overrides either; ``--subject-offset`` asks for the subject level instead of
+    the recommended per-sequence transform; ``--scale-floor`` needs one of them."""
     from posehmm import registry
     from posehmm.models import load
 
     rec = registry.info("hmm").recommended
-    assert rec == {"deltas": 2, "subject_offset": True}
+    assert rec == {"deltas": 2, "centre": True, "scale_floor": 1.0}
     assert registry.info("hhmm-m").recommended == {**rec, "eb_expectations": True}
     off = {"centre": False, "scale_floor": 0.0}
-    cases = [((), {**rec, **off}),
+    cases = [((), {**rec, "subject_offset": False}),
              (("--paper",), {"deltas": 0, "subject_offset": False, **off}),
              (("--paper", "--deltas", "1"), {"deltas": 1, "subject_offset": False, **off}),
-             (("--no-subject-offset",), {"deltas": 2, "subject_offset": False, **off}),
-             (("--centre", "--scale-floor", "1"), {"deltas": 2, "subject_offset": False, "centre": True,
-                                                   "scale_floor": 1.0}),
-             (("--deltas", "0", "--scale-floor", "2"), {"deltas": 0, "subject_offset": True, "centre": False,
-                                                        "scale_floor": 2.0})]
+             (("--no-centre",), {"deltas": 2, "subject_offset": False, **off}),
+             (("--subject-offset",), {"deltas": 2, "subject_offset": True, **off}),
+             (("--subject-offset", "--scale-floor", "1"), {"deltas": 2, "subject_offset": True, "centre": False,
+                                                           "scale_floor": 1.0}),
+             (("--deltas", "0", "--scale-floor", "2"), {"deltas": 0, "centre": True, "scale_floor": 2.0})]
     for i, (flags, want) in enumerate(cases):
         out = tmp_path / f"m{i}.npz"
         rc, _, err = run(capsys, "fit", "demo", "--method", "hmm", "--states", "2", "--quiet", *flags, "--out", out)

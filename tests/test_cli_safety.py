@@ -70,7 +70,7 @@ def test_existing_outputs_need_force(tmp_path, capsys):
 
 
 def test_transform_flags_need_a_kind_that_has_them(tmp_path, capsys):
-    for off in (("--paper",), ("--no-centre", "--no-subject-offset")):
+    for off in (("--paper",), ("--no-centre",)):
         rc, out, err = run(capsys, "fit", "demo", *off, "--scale-floor", "1", "--out", tmp_path / "m.npz")
         assert rc == 2 and "--scale-floor: only with the per-sequence transform" in one_error_line(err)
     rc, out, err = run(capsys, "fit", "demo", "--subject-offset", "--centre", "--out", tmp_path / "m.npz")

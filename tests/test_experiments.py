@@ -275,9 +275,12 @@ def test_loso_runs_and_reports_same_and_cross_subject(data_root):
     for variant in summary.values():
         cross = variant["cross_subject"]["mean"]
         assert -1 <= cross["pcc"] <= 1 and cross["mse"] > 0 and cross["rmse_deg"] > 0
+        whole = variant["whole_take"]["mean"]         # the part hidden in every frame: harder than half of it
+        assert whole["rmse_deg"] > 0 and whole["num_constant_prediction_channels"] >= 0
     text = loso_tables(res)
     assert "| HMM + centring | cross-subject |" in text and "| HMM + standardising | same-subject |" in text
     assert "| HMM (deltas 2, standardising) | cross-subject |" in text
+    assert "| HMM (deltas 2, standardising) | cross, whole take |" in text
     # mean ± std over seeds of each seed's fold mean, recomputed from the runs
     seeds = res["seed_summary"]["running"]["hmm+standardise"]
     runs = [r for r in res["runs"] if r["method"] == "hmm+standardise"]

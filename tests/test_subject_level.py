@@ -280,3 +280,69 @@ def test_model_file_round_trip_and_a_hostile_offset_covariance(fitted, tmp_path)
 def test_subject_offset_and_centre_are_exclusive():
     with pytest.raises(InvalidValueError, match="subject_offset replaces centre"):
         EBConfig(subject_offset=True, centre=True)
+
+
+@pytest.fixture(scope="module")
+def centred():
+    rng = np.random.default_rng(6)
+    base = np.sin(np.arange(30) / 3.0)[:, None] * np.array([1.0, -0.5, 0.8])
+    seqs = [base * (1 + 0.5 * i % 3) + rng.normal(0, 1, 3) + 0.2 * rng.normal(size=(30, 3)) for i in range(6)]
+    return HHMM(num_states=2, max_iter=3, centre=True, scale_floor=0.5, deltas=2).fit(seqs), seqs
+
+
+def test_the_transform_prior_is_the_maximum_likelihood_gaussian_of_the_training_transforms(centred):
+    model, seqs = centred
+    prior = model.transform_prior
+    means = np.stack([s.mean(0) for s in seqs])
+    scales = np.stack([np.maximum(s.std(0), 0.5) for s in seqs])
+    np.testing.assert_allclose(prior.mean_mean, means.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(prior.mean_var, means.var(0), rtol=1e-10)
+    np.testing.assert_allclose(prior.log_scale_mean, np.log(scales).mean(0), rtol=1e-10)
+    np.testing.assert_allclose(prior.log_scale_var, np.log(scales).var(0), rtol=1e-10, atol=1e-15)
+
+
+def test_samples_of_a_transformed_model_are_people_in_the_data_coordinates(centred):
+    """x = x' * scale + mean, the person's (mean, scale) drawn from the transform prior; without a prior
+    (a file written before it existed) the samples stay in the transformed coordinates."""
+    from posehmm.transform import TransformPrior
+
+    model, _ = centred
+    learned = model.transform_prior
+    try:
+        model.transform_prior = None
+        base = np.asarray(model.sample(4, 3, 25).x)
+        d = base.shape[-1]
+        mm = np.array([1.0, -2.0, 0.5])
+        model.transform_prior = TransformPrior(mm, np.zeros(d), np.full(d, np.log(2.0)), np.zeros(d))
+        np.testing.assert_allclose(model.sample(4, 3, 25).x, 2.0 * base + mm, rtol=1e-12)
+        model.transform_prior = TransformPrior(mm, np.full(d, 0.3), np.zeros(d), np.zeros(d))
+        rows = 3000
+        people = np.asarray(model.sample(5, rows, 4).x)
+        model.transform_prior = None
+        shift = (people - np.asarray(model.sample(5, rows, 4).x))[:, 0, :]      # scale 1 (the floor 0.5 < 1)
+        np.testing.assert_allclose(shift.mean(0), mm, atol=4 * np.sqrt(0.3 / rows))
+        np.testing.assert_allclose(shift.var(0), 0.3, rtol=0.1)
+        model.transform_prior = learned
+        np.testing.assert_allclose(model.sample(7, 4, 10, sequences=slice(1, 3)).x, model.sample(7, 4, 10).x[1:3],
+                                   rtol=1e-12)
+    finally:
+        model.transform_prior = learned
+
+
+def test_transform_prior_round_trips_and_a_hostile_one_is_refused(centred, tmp_path):
+    from posehmm.models.io import write_model_file
+
+    model, _ = centred
+    model.save(tmp_path / "c.npz")
+    back = HHMM.load(tmp_path / "c.npz")
+    np.testing.assert_array_equal(back.transform_prior.to_array(), model.transform_prior.to_array())
+    np.testing.assert_allclose(back.sample(1, 2, 12).x, model.sample(1, 2, 12).x, rtol=1e-12)
+    arrays, meta = model.to_file()
+    bad = model.transform_prior.to_array()
+    bad[1, 0] = -1.0
+    for arr, m, why in ((bad, meta, "variances >= 0"), (bad[:, :2], meta, "shape"),
+                        (model.transform_prior.to_array(), {**meta, "config": {**meta["config"], "centre": False,
+                                                                               "scale_floor": 0.0}}, "only for")):
+        write_model_file(tmp_path / "bad.npz", "hhmm-m", {**arrays, "transform_prior": arr}, m)
+        with pytest.raises(ModelFileError, match=why):
+            HHMM.load(tmp_path / "bad.npz")

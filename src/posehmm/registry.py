@@ -182,14 +182,15 @@ _HMM_CONFIG = "posehmm.configs.hmm:HMMConfig"
 _EB_CONFIG = "posehmm.configs.hmm:EBConfig"
 _ADV_CONFIG = "posehmm.configs.adversarial:AdversarialConfig"
 
-RECOMMENDED_HMM = {"deltas": 2, "subject_offset": True}
+RECOMMENDED_HMM = {"deltas": 2, "centre": True, "scale_floor": 1.0}
 """The plain HMM's recommended options: dynamic features with maximum-likelihood trajectories
-(docs/trajectories.md) and the subject level (a learned offset per take; docs/cross_subject.md)."""
+(docs/trajectories.md) and the per-sequence standardisation (docs/cross_subject.md)."""
 RECOMMENDED = {**RECOMMENDED_HMM, "eb_expectations": True}
 """HHMM-M's recommended options: the plain HMM's plus empirical Bayes from posterior expectations
-(benchmarks/subject_level.py, leave-one-subject-out walking, Q = 10, 3 seeds: cross-subject PCC 0.767
-with the per-sequence standardisation -> 0.773, RMSE 3.58 -> 3.41 degrees, samples' posture spread
-1.03x that of real windows; docs/cross_subject.md)."""
+(benchmarks/subject_level.py, leave one subject out, Q = 10, 3 seeds, cross-subject PCC with
+standardising alone -> with EB from expectations: walking 0.767 -> 0.778, running 0.696 -> 0.721,
+boxing 0.383 -> 0.404; docs/cross_subject.md). The subject level (``subject_offset``) wins on
+walking's MSE and RMSE but loses on running and boxing, so it is an option."""
 
 declare("hmm", "posehmm.models.gaussian_hmm:GaussianHMM", label="HMM", configs=(_HMM_CONFIG,),
         description="plain Gaussian HMM by Baum-Welch", recommended=RECOMMENDED_HMM)

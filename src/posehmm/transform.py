@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Offset", "SequenceTransform", "affine_stats", "centre_on_observed", "IDENTITY"]
+__all__ = ["Offset", "SequenceTransform", "TransformPrior", "affine_stats", "centre_on_observed", "IDENTITY"]
 
 
 class Offset(NamedTuple):
@@ -127,6 +127,43 @@ class SequenceTransform(NamedTuple):
         if offsets is None:
             return np.zeros(len(lengths))
         return np.array([int(t) * float(np.log(off.scale).sum()) for off, t in zip(offsets, lengths)])
+
+
+class TransformPrior(NamedTuple):
+    """A learned prior over a person's transform, so that samples are new people in the data's coordinates:
+    per channel, ``mean ~ N(mean_mean, mean_var)`` and ``log scale ~ N(log_scale_mean, log_scale_var)``
+    (each ``(D,)``), fitted by maximum likelihood to the training sequences' :class:`Offset` s. A draw's
+    scale is floored at the transform's ``scale_floor`` (1 without a floor)."""
+
+    mean_mean: np.ndarray
+    mean_var: np.ndarray
+    log_scale_mean: np.ndarray
+    log_scale_var: np.ndarray
+
+    @classmethod
+    def fit(cls, offsets) -> "TransformPrior":
+        """The maximum-likelihood prior of a list of :class:`Offset` (at least one)."""
+        m = np.stack([np.asarray(o.mean, np.float64) for o in offsets])
+        ls = np.log(np.stack([np.asarray(o.scale, np.float64) for o in offsets]))
+        return cls(m.mean(axis=0), m.var(axis=0), ls.mean(axis=0), ls.var(axis=0))
+
+    def to_array(self) -> np.ndarray:
+        """``(4, D)``: the four fields stacked (as model files store them)."""
+        return np.stack([np.asarray(v, np.float64) for v in self])
+
+    @classmethod
+    def from_array(cls, a) -> "TransformPrior":
+        a = np.asarray(a, np.float64)
+        return cls(a[0], a[1], a[2], a[3])
+
+    def draw(self, z_mean, z_scale, scale_floor: float) -> Offset:
+        """The :class:`Offset` s ``(N, D)`` of standard normal draws ``z_mean``, ``z_scale`` ``(N, D)``."""
+        mean = self.mean_mean + np.sqrt(self.mean_var) * z_mean
+        if scale_floor > 0:
+            scale = np.maximum(np.exp(self.log_scale_mean + np.sqrt(self.log_scale_var) * z_scale), scale_floor)
+        else:
+            scale = np.ones_like(mean)
+        return Offset(mean, scale)
 
 
 IDENTITY = SequenceTransform()

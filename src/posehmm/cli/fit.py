@@ -172,6 +172,10 @@ def _kind_options(args, kind: str, out: Path) -> dict:
     options = {**({} if args.paper else entry.recommended), **options}
     if given.get("centre") and "subject_offset" not in given:
         options.pop("subject_offset", None)      # --centre asks for the transform instead of the subject level
+    if given.get("subject_offset") and "centre" not in given:
+        options.pop("centre", None)              # and --subject-offset for the subject level instead of it
+        if "scale_floor" not in given:
+            options.pop("scale_floor", None)
     if not options.get("centre") and not options.get("subject_offset"):
         if given.get("scale_floor") is not None:
             raise InvalidValueError("--scale-floor: only with the per-sequence transform (--centre) or the subject "

@@ -212,9 +212,11 @@ def run_loso(data_dir, config: LosoConfig | None = None, *, log: Callable[[str],
 
 
 def _model_view(model, seqs: list[np.ndarray]) -> list[np.ndarray]:
-    """``seqs`` in the coordinates a model's samples live in (its per-sequence transform, if any)."""
+    """``seqs`` in the coordinates a model's samples live in: the data's, unless the model transforms
+    each sequence and has no prior over the transform to draw its samples' people from (then in the
+    transformed coordinates)."""
     transform = getattr(model, "transform", None)
-    if transform is None or transform.identity:
+    if transform is None or transform.identity or getattr(model, "transform_prior", None) is not None:
         return seqs
     return [transform.forward(s)[0] for s in seqs]
 

@@ -73,6 +73,9 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         """With ``subject_offset``: ``(D, D)`` the prior covariance of a take's offset."""
         self.train_offsets: np.ndarray | None = None
         """With ``subject_offset``: ``(N, D)`` the training sequences' MAP offsets (after ``fit`` only)."""
+        self.transform_prior = None
+        """With ``centre``: the :class:`~posehmm.transform.TransformPrior` of a person's mean and scale,
+        from which samples draw theirs (samples are then in the data's coordinates)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -127,6 +130,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
 
         start = time.perf_counter()
         seqs = check_sequences(sequences)
+        self._fit_transform_prior(seqs)
         if not self.transform.identity:
             seqs = [self.transform.forward(s)[0] for s in seqs]
         statics = seqs
@@ -328,6 +332,8 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         if self.config.subject_offset:
             arrays["offset_cov"] = np.asarray(self.offset_cov, np.float64)
             meta["hierarchy"] = self._offset_summary()
+        if self.transform_prior is not None:
+            arrays["transform_prior"] = self.transform_prior.to_array()
         return arrays, meta
 
     @classmethod
@@ -345,6 +351,9 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             from .io import offset_cov_of
 
             model.offset_cov = offset_cov_of(path, arrays, d // (model.config.deltas + 1))
+        from .io import transform_prior_of
+
+        model.transform_prior = transform_prior_of(path, arrays, model.config, d // (model.config.deltas + 1))
         return model
 
     def __repr__(self) -> str:

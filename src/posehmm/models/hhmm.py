@@ -104,6 +104,9 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         """With ``subject_offset``: ``(D, D)`` the prior covariance of a take's offset (the subject level)."""
         self.train_offsets: np.ndarray | None = None
         """With ``subject_offset``: ``(N, D)`` the training sequences' MAP offsets (after ``fit`` only)."""
+        self.transform_prior = None
+        """With ``centre``: the :class:`~posehmm.transform.TransformPrior` of a person's mean and scale,
+        from which samples draw theirs (samples are then in the data's coordinates)."""
         self.info: FitInfo | None = None
         self.preprocessing: dict | None = None
         self.extra: dict[str, np.ndarray] = {}
@@ -207,6 +210,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             groups: with ``subject_offset``, the take (file) of each sequence, any hashable labels:
                 windows of one take share its offset (default: every sequence its own take).
         """
+        self._fit_transform_prior(check_sequences(sequences))
         if not self.transform.identity:
             sequences = [self.transform.forward(s)[0] for s in check_sequences(sequences)]
         statics = sequences
@@ -451,6 +455,8 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
                 arrays["trajectory_gv"] = np.asarray(self.trajectory_gv, np.float64)
         if self.config.subject_offset:
             arrays["offset_cov"] = np.asarray(self.offset_cov, np.float64)
+        if self.transform_prior is not None:
+            arrays["transform_prior"] = self.transform_prior.to_array()
         return arrays, {"num_states": self.hyper.num_states, "emission_dim": self.hyper.emission_dim,
                         "config": self.config.to_dict(), "seed": self.config.seed, "hierarchy": self.hierarchy()}
 
@@ -458,7 +464,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
     def from_file(cls, path, arrays: dict, meta: dict) -> "HHMM":
         """Rebuild from a model file's arrays and metadata (see :mod:`posehmm.models.io`)."""
         from .io import (HYPER_ARRAYS, file_config, file_fit_info, offset_cov_of, require_arrays,
-                         trajectory_arrays_of)
+                         trajectory_arrays_of, transform_prior_of)
 
         q, d, config = file_config(path, meta, EBConfig)
         tied = "tied_means" in arrays
@@ -471,6 +477,8 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         model.trajectory_scale, model.trajectory_gv = extra_arrays["trajectory_scale"], extra_arrays["trajectory_gv"]
         if model.config.subject_offset:
             model.offset_cov = offset_cov_of(path, arrays, hyper.emission_dim // (model.config.deltas + 1))
+        model.transform_prior = transform_prior_of(path, arrays, model.config,
+                                                   hyper.emission_dim // (model.config.deltas + 1))
         return model
 
     def __repr__(self) -> str:
@@ -565,6 +573,7 @@ class AdversarialHHMM(HHMM):
         self.hyper = _checked_hyper(hyper)
         self.tied_means = None
         self.train_theta = None
+        self._fit_transform_prior(check_sequences(sequences))
         self.trajectory_scale = self.trajectory_gv = None
         if self.config.deltas:      # the samples' calibrations, under the learned prior's mean
             statics = check_sequences(sequences)

@@ -95,9 +95,10 @@ MAX_INFLATED_BYTES = 1 << 30
 MAX_MEMBERS = 10_000
 """Most entries a model file's zip directory may list."""
 _META_KEY = "__metadata__"
-_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means", "offset_cov") + TRAJECTORY_ARRAYS,
-                "hhmm-a": HYPER_ARRAYS + ("tied_means", "offset_cov") + TRAJECTORY_ARRAYS,
-                "hmm": HMM_ARRAYS + ("offset_cov",) + TRAJECTORY_ARRAYS}
+_PEOPLE_ARRAYS = ("offset_cov", "transform_prior")
+_KIND_ARRAYS = {"hhmm-m": HYPER_ARRAYS + ("tied_means",) + _PEOPLE_ARRAYS + TRAJECTORY_ARRAYS,
+                "hhmm-a": HYPER_ARRAYS + ("tied_means",) + _PEOPLE_ARRAYS + TRAJECTORY_ARRAYS,
+                "hmm": HMM_ARRAYS + _PEOPLE_ARRAYS + TRAJECTORY_ARRAYS}
 
 
 def _json_default(obj):
@@ -243,9 +244,9 @@ def _read_arrays(path: Path, archive: NpzArchive, kind: str, meta: dict) -> dict
     else:                                               # the HMM family: known names and shapes
         q, d = _dims(path, meta)
         shapes = _family_shapes(q, d)
-        if "offset_cov" in archive:
+        if "offset_cov" in archive or "transform_prior" in archive:
             s = d // _file_windows(path, meta)
-            shapes["offset_cov"] = (s, s)
+            shapes["offset_cov"], shapes["transform_prior"] = (s, s), (4, s)
         keys = [k for k in names if k in archive] + [k for k in archive.keys() if k.startswith("extra.")]
     return {key: archive.read_array(key, shape=shapes.get(key)) for key in keys}
 
@@ -275,6 +276,26 @@ def offset_cov_of(path, arrays: dict, s: int) -> np.ndarray:
     except np.linalg.LinAlgError:
         raise ModelFileError(f"{path}: array 'offset_cov' is not positive definite") from None
     return a
+
+
+def transform_prior_of(path, arrays: dict, config, s: int):
+    """The :class:`~posehmm.transform.TransformPrior` of a model file (None when absent: a file written
+    before it existed, or a model without ``centre``), checked: ``(4, S)`` finite floating point with
+    non-negative variances, only with ``centre``."""
+    from ..transform import TransformPrior
+
+    a = arrays.get("transform_prior")
+    if a is None:
+        return None
+    if not config.centre:
+        raise ModelFileError(f"{path}: array 'transform_prior' is only for models with centre")
+    if a.shape != (4, s):
+        raise ModelFileError(f"{path}: array 'transform_prior' has shape {a.shape}, expected {(4, s)}")
+    if a.dtype.kind != "f" or not np.all(np.isfinite(a)) or np.any(a[1] < 0) or np.any(a[3] < 0):
+        raise ModelFileError(f"{path}: array 'transform_prior' must be finite floating point with variances >= 0")
+    if np.any(np.abs(a[2]) > 700):
+        raise ModelFileError(f"{path}: array 'transform_prior' has a log scale beyond +-700")
+    return TransformPrior.from_array(a)
 
 
 def _family_shapes(q: int, d: int) -> dict[str, tuple[int, ...]]:

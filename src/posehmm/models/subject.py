@@ -18,6 +18,8 @@ __all__ = ["SubjectLevel", "OFFSET_KEY", "stationary_posture"]
 
 OFFSET_KEY = 0x5B0FF
 """``fold_in`` constant of the key the subject offsets of samples are drawn from."""
+PERSON_KEY = 0x9E850
+"""``fold_in`` constant of the key a transformed model's samples draw their person's mean and scale from."""
 
 
 def stationary_posture(transition, means, d: int) -> np.ndarray:
@@ -30,7 +32,8 @@ def stationary_posture(transition, means, d: int) -> np.ndarray:
 
 
 class SubjectLevel:
-    """Needs ``config.subject_offset``, ``offset_cov`` (``(D, D)`` or None), ``emission_dim`` (``D``), a
+    """Needs ``config.subject_offset``, ``offset_cov`` (``(D, D)`` or None), ``transform_prior`` (a
+    :class:`~posehmm.transform.TransformPrior` or None), ``transform``, ``emission_dim`` (``D``), a
     ``_dtype()`` and ``_posture_params()`` (``(A (Q, Q), means (Q, F))`` of the model's average sequence)."""
 
     def _offset_prec(self):
@@ -66,11 +69,34 @@ class SubjectLevel:
         return z @ chol.T
 
     def _with_offsets(self, x, key, num_sequences: int, sequences: slice | None) -> np.ndarray:
-        """Samples ``x (N, T, D)`` as new people: plus an offset drawn from the prior (as given without
-        the subject level)."""
-        if not self.config.subject_offset:
+        """Samples ``x (N, T, D)`` as new people, in the data's coordinates: plus an offset drawn from the
+        subject level's prior, or through the inverse of the per-sequence transform with a person's
+        mean and scale drawn from :attr:`transform_prior`; as given for a model with neither (or a model
+        file written before the transform's prior existed: samples then stay in the transformed
+        coordinates)."""
+        if self.config.subject_offset:
+            return np.asarray(x) + self._draw_offsets(key, num_sequences, sequences)[:, None, :]
+        prior = self.transform_prior
+        if prior is None or self.transform.identity:
             return x
-        return np.asarray(x) + self._draw_offsets(key, num_sequences, sequences)[:, None, :]
+        rows = range(num_sequences) if sequences is None else range(*sequences.indices(num_sequences))
+        d = np.asarray(prior.mean_mean).shape[0]
+        k = jax.random.fold_in(key, PERSON_KEY)
+        dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+        z = (np.stack([np.asarray(jax.random.normal(jax.random.fold_in(k, i), (2, d), dtype), np.float64) for i in rows])
+             if len(rows) else np.zeros((0, 2, d)))
+        people = prior.draw(z[:, 0], z[:, 1], float(self.transform.scale_floor))
+        x = np.asarray(x, np.float64)
+        return x * people.scale[:, None, :] + people.mean[:, None, :]
+
+    def _fit_transform_prior(self, sequences) -> None:
+        """Learn :attr:`transform_prior` from the training ``sequences`` (as given, before the transform)
+        when the model centres (None otherwise)."""
+        self.transform_prior = None
+        if self.transform.centre:
+            from ..transform import TransformPrior
+
+            self.transform_prior = TransformPrior.fit([self.transform.forward(s)[1] for s in sequences])
 
     def _offset_summary(self) -> dict:
         """``{"offset_std": [p10, p50, p90]}`` of the prior's per-channel standard deviations ({} without)."""
