@@ -147,9 +147,9 @@ def main() -> None:
                                                                      frames="all"), degrees_per_unit=deg)
                         add(name, "whole_rmse", r["rmse_deg"])
                         add(name, "whole_pcc", r["pcc"])
-                    if True:                       # samples in the data's coordinates, as real windows
-                        gen = [np.asarray(x) for x in model.sample(1000 + seed, args.num_generated, 60).x]
-                        add(name, "spread", posture_spread(gen) / posture_spread(real_all))
+                    # samples in the data's coordinates, as the real windows
+                    gen = [np.asarray(x) for x in model.sample(1000 + seed, args.num_generated, 60).x]
+                    add(name, "spread", posture_spread(gen) / posture_spread(real_all))
                     print(f"[{action}] -{fold.held_out} seed {seed} {name}: {time.perf_counter() - t0:.0f} s",
                           flush=True)
 

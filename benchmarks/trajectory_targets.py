@@ -50,10 +50,11 @@ def main() -> None:
     ap.add_argument("--states", type=int, default=10)
     ap.add_argument("--deltas", type=int, default=2)
     ap.add_argument("--num-generated", type=int, default=60)
-    ap.add_argument("--transform", choices=("standardise", "subject"), default="standardise",
-                    help="standardise: the per-sequence transform (centre, scale floor 1; samples and real windows "
-                         "compared centred); subject: the subject level with EB from expectations, posehmm fit's "
-                         "default (samples and real windows in the data's coordinates)")
+    ap.add_argument("--transform", choices=("default", "standardise", "subject"), default="default",
+                    help="default: posehmm fit's (the per-sequence standardisation and EB from expectations); "
+                         "standardise: the transform alone; subject: the subject level with EB from expectations. "
+                         "Samples (people drawn from the model's prior) and real windows are compared in the data's "
+                         "coordinates")
     ap.add_argument("--em-iters", type=int, default=0,
                     help="also score the deltas model's imputation after this many EM updates (Tokuda et al.)")
     args = ap.parse_args()
@@ -92,8 +93,9 @@ def main() -> None:
             held = [s for seqs in tests.values() for s in seqs]
             for seed in args.seeds:
                 t0 = time.perf_counter()
-                opts = (dict(centre=True, scale_floor=1.0) if args.transform == "standardise"
-                        else dict(subject_offset=True, eb_expectations=True))
+                opts = {"default": dict(centre=True, scale_floor=1.0, eb_expectations=True),
+                        "standardise": dict(centre=True, scale_floor=1.0),
+                        "subject": dict(subject_offset=True, eb_expectations=True)}[args.transform]
                 models = {d: HHMM(num_states=args.states, deltas=d, seed=seed, **opts).fit(train)
                           for d in (0, args.deltas)}
                 trip = {(d, g, p): reconstruct_hidden(models[d], seqs, groups[p])

@@ -170,6 +170,10 @@ def _kind_options(args, kind: str, out: Path) -> dict:
         raise InvalidValueError(f"{', '.join(names)}: only for {where}, not {kind}")
     given = dict(options)
     options = {**({} if args.paper else entry.recommended), **options}
+    if given.get("delta_windows") and "deltas" not in given:    # one delta per window given
+        from ..configs.hmm import parse_windows
+
+        options["deltas"] = len(parse_windows(given["delta_windows"]))
     if given.get("centre") and "subject_offset" not in given:
         options.pop("subject_offset", None)      # --centre asks for the transform instead of the subject level
     if given.get("subject_offset") and "centre" not in given:

@@ -63,6 +63,57 @@ def _check_subject(config) -> None:
                                 "taken from its observed mean): use one of them")
 
 
+DELTA_WINDOWS_HELP = ("with --deltas: the dynamic regression windows instead of HTS's (-0.5,0,0.5 and 1,-2,1), as "
+                      "coefficients centred on the frame, windows separated by ';', one per delta "
+                      "(e.g. --delta-windows=-0.2,-0.1,0,0.1,0.2 for a 5-frame delta, with '=' since it starts with a "
+                      "minus; odd lengths up to 15); sets --deltas to the number of windows; stored in the model file")
+MAX_WINDOW = 15
+"""Longest regression window (``delta_windows``): 0.5 s at 30 fps."""
+
+
+def parse_windows(text: str) -> tuple[tuple[float, ...], ...]:
+    """The dynamic windows of a ``delta_windows`` string (``"-0.5,0,0.5;1,-2,1"``), checked: each an odd
+    number (at most :data:`MAX_WINDOW`) of finite coefficients, not all zero."""
+    import math
+
+    from ..errors import InvalidValueError
+
+    windows = []
+    for i, part in enumerate(str(text).split(";"), start=1):
+        try:
+            w = tuple(float(v) for v in part.split(","))
+        except ValueError:
+            raise InvalidValueError(f"delta_windows: window {i} ({part.strip()!r}) is not comma-separated numbers") from None
+        if len(w) % 2 != 1 or len(w) > MAX_WINDOW:
+            raise InvalidValueError(f"delta_windows: window {i} has {len(w)} coefficients; a window has an odd "
+                                    f"number, centred on the frame, at most {MAX_WINDOW}")
+        if not all(math.isfinite(v) for v in w) or not any(w):
+            raise InvalidValueError(f"delta_windows: window {i} must have finite coefficients, not all zero")
+        windows.append(w)
+    return tuple(windows)
+
+
+def dynamic_order(config):
+    """What the dynamic-feature functions take as ``order``: ``config.deltas``, or the parsed
+    ``config.delta_windows`` (a tuple of windows) when given."""
+    return parse_windows(config.delta_windows) if config.delta_windows else int(config.deltas)
+
+
+def _check_windows(config) -> None:
+    if config.delta_windows is None:
+        return
+    from ..errors import InvalidValueError
+
+    n = len(parse_windows(config.delta_windows))
+    if n != config.deltas:
+        raise InvalidValueError(f"delta_windows has {n} window(s) but deltas={config.deltas}: give one window per delta")
+
+
+def delta_windows_option():
+    """The ``delta_windows`` field (``--delta-windows W``): custom dynamic windows, or None for HTS's."""
+    return option(None, kind="str", flag="--delta-windows", metavar="W", help=DELTA_WINDOWS_HELP)
+
+
 def global_variance_option():
     """The ``global_variance`` field: the samples' global-variance postfilter (with deltas)."""
     return option(True, flag="--global-variance", help=GLOBAL_VARIANCE_HELP)
@@ -89,7 +140,8 @@ class HMMConfig:
     """Settings of :class:`~posehmm.models.gaussian_hmm.GaussianHMM` (JSON-serialisable): ``num_states``,
     Baum-Welch ``max_iter`` and relative ``tol``, variance floor ``min_variance``, k-means ``n_init``
     and ``seed``; ``centre``, ``scale_floor``, ``deltas``, ``global_variance`` and the subject level
-    (``subject_offset``, ``offset_shrinkage``, ``min_offset_variance``) as in :class:`EBConfig`."""
+    (``subject_offset``, ``offset_shrinkage``, ``min_offset_variance``) and ``delta_windows`` as in
+    :class:`EBConfig`."""
 
     num_states: int = option(10, low=1, high=MAX_STATES)
     max_iter: int = option(100, low=0, high=100_000)
@@ -104,10 +156,12 @@ class HMMConfig:
     subject_offset: bool = subject_options()[0]
     offset_shrinkage: float = subject_options()[1]
     min_offset_variance: float = subject_options()[2]
+    delta_windows: str | None = delta_windows_option()
 
     def __post_init__(self):
         check(self)
         _check_subject(self)
+        _check_windows(self)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -164,6 +218,9 @@ class EBConfig:
             the offsets' posterior means and covariances. Not with ``centre``.
         offset_shrinkage: weight :math:`\\lambda` of ``S = (1 - \\lambda) \\hat S + \\lambda\\, \\mathrm{diag}\\hat S``.
         min_offset_variance: floor added to the diagonal of ``S``.
+        delta_windows: with ``deltas``, the dynamic regression windows (``"-0.5,0,0.5;1,-2,1"``: coefficients
+            centred on the frame, windows separated by ``;``, one per delta; :func:`parse_windows`) instead
+            of HTS's; None: HTS's.
         eb_expectations: Step 4 from posterior expectations (the spread of the means includes their
             posterior variances; the Dirichlet is fitted to expected log probabilities) instead of the
             modes of Algorithm 1.
@@ -193,10 +250,12 @@ class EBConfig:
     offset_shrinkage: float = subject_options()[1]
     min_offset_variance: float = subject_options()[2]
     eb_expectations: bool = option(False, flag="--eb-expectations", help=EB_EXPECTATIONS_HELP)
+    delta_windows: str | None = delta_windows_option()
 
     def __post_init__(self):
         check(self)
         _check_subject(self)
+        _check_windows(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

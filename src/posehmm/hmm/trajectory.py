@@ -48,8 +48,14 @@ DELTA_WINDOWS: Windows = ((1.0,), (-0.5, 0.0, 0.5), (1.0, -2.0, 1.0))
 """HTS's default windows: static, delta ``(c_{t+1} - c_{t-1}) / 2`` and delta-delta ``c_{t-1} - 2 c_t + c_{t+1}``."""
 
 
-def delta_windows(order: int = 2) -> Windows:
-    """The static window and HTS's first ``order`` dynamic windows (``order`` in 0, 1, 2)."""
+def delta_windows(order=2) -> Windows:
+    """The static window and HTS's first ``order`` dynamic windows (``order`` in 0, 1, 2), or, when
+    ``order`` is a tuple of dynamic windows (each an odd-length tuple of floats), the static window
+    followed by those."""
+    if isinstance(order, tuple):
+        for w in order:
+            _half(w)
+        return ((1.0,),) + tuple(tuple(float(v) for v in w) for w in order)
     if order not in (0, 1, 2):
         raise ValueError(f"order must be 0, 1 or 2, got {order}")
     return DELTA_WINDOWS[: order + 1]

@@ -44,13 +44,14 @@ TRAJECTORY_KEY = 0x7AC7
 """Folded into a sample's key for the trajectory draws (the states and theta keep their own stream)."""
 
 
-def windows_of(order: int) -> tr.Windows:
-    """The regression windows of ``order`` dynamic features (0: static only; 1: + Δ; 2: + Δ²)."""
+def windows_of(order) -> tr.Windows:
+    """The regression windows of ``order`` dynamic features (0: static only; 1: + Δ; 2: + Δ²; or a tuple
+    of dynamic windows, a model's ``delta_windows``: :func:`posehmm.hmm.trajectory.delta_windows`)."""
     return tr.delta_windows(order)
 
 
-def num_windows(order: int) -> int:
-    return order + 1
+def num_windows(order) -> int:
+    return len(windows_of(order))
 
 
 def _half(windows) -> int:

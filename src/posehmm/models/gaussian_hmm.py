@@ -136,7 +136,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         statics = seqs
         s_dim = seqs[0].shape[1]
         if self.config.deltas:
-            seqs = dynamic.training_features(seqs, self.config.deltas)
+            seqs = dynamic.training_features(seqs, self._order)
             if any(s.shape[0] == 0 for s in seqs):
                 raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
@@ -174,7 +174,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         if self.config.deltas:
             self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(params.initial_probs, params.transition_matrix, params.means,
-                                                         params.log_sigma, statics, self.config.deltas)
+                                                         params.log_sigma, statics, self._order)
         self.info = FitInfo("hmm", trace, len(trace), conv, time.perf_counter() - start, None)
         return self
 
@@ -202,7 +202,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             return np.zeros((n, self.emission_dim))
         from ..learn.subject import hmm_offsets
 
-        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        fb = dynamic.to_features(b, self._order) if self.config.deltas else b
         res = hmm_offsets(self.params, fb.x, fb.mask, fb.observed, self._offset_prec(),
                           self._start_offsets(fb.x, fb.mask, fb.observed))
         return np.asarray(res.offset, np.float64)
@@ -211,7 +211,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         """The padded batch of the data (``features``: in the model's feature space, with deltas)."""
         self._require_fitted()
         b = prepare(sequences, observed, self.emission_dim, self.params.means.dtype, self.transform)
-        return dynamic.to_features(b, self.config.deltas) if features and self.config.deltas else b
+        return dynamic.to_features(b, self._order) if features and self.config.deltas else b
 
     def _theta_batch(self, n: int) -> SequenceParams:
         p = self.params
@@ -275,8 +275,8 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         k = states.shape[0]
         x = dynamic.sample_trajectories(jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
                                         jnp.broadcast_to(self.params.means, (k,) + mu.shape),
-                                        scaled_log_sigma(self.params.log_sigma, self._scale(), self.config.deltas),
-                                        first, order=self.config.deltas, num_timesteps=t)
+                                        scaled_log_sigma(self.params.log_sigma, self._scale(), self._order),
+                                        first, order=self._order, num_timesteps=t)
         return Samples(self._postfilter(x), states,
                        SequenceParams(np.broadcast_to(a, (k,) + a.shape).copy(), np.broadcast_to(mu, (k,) + mu.shape).copy()))
 
@@ -292,7 +292,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)      # each take's offset removed
         if self.config.deltas:
             out = dynamic.impute_trajectory(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
-                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self._order,
                                             em_iters=em_iters)
         else:
             out = impute(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix, theta.means, xb,
@@ -312,7 +312,7 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         theta = self._theta_batch(b.x.shape[0])
         b = b._replace(x=b.x - jnp.asarray(self._subject_offsets(b)[:, None, :], b.x.dtype))
         std = dynamic.impute_std(self.params.initial_probs, self.params.log_sigma, theta.transition_matrix,
-                                 theta.means, b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+                                 theta.means, b.x, b.mask, b.observed, b.lengths, order=self._order)
         rec = dynamic.restore_std(std, b)
         if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
             rec = [r * np.sqrt(self._scale()) for r in rec]

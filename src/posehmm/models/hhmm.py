@@ -216,7 +216,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         statics = sequences
         if self.config.deltas:
             statics = check_sequences(sequences)
-            sequences = dynamic.training_features(statics, self.config.deltas)
+            sequences = dynamic.training_features(statics, self._order)
             if any(s.shape[0] == 0 for s in sequences):
                 raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
         s_dim = check_sequences(statics)[0].shape[1]
@@ -235,7 +235,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(hyper.initial_probs, jnp.asarray(theta.transition_matrix),
                                                          jnp.asarray(theta.means), hyper.log_sigma, statics,
-                                                         self.config.deltas)
+                                                         self._order)
         self.kind = "hhmm-m"
         self.info = FitInfo("hhmm-m", info.objective, info.num_iterations, info.converged, info.seconds, info)
         return self
@@ -253,7 +253,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         space (with deltas) when ``features``."""
         self._require_fitted()
         b = prepare(sequences, observed, self.emission_dim, self._dtype(), self.transform)
-        return dynamic.to_features(b, self.config.deltas) if features and self.config.deltas else b
+        return dynamic.to_features(b, self._order) if features and self.config.deltas else b
 
     def _theta_batch(self, n: int, theta: SequenceParams | None = None) -> SequenceParams:
         pm = self.prior_theta() if theta is None else theta
@@ -376,7 +376,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             x = np.asarray(dynamic.sample_trajectories(
                 jax.random.fold_in(key, dynamic.TRAJECTORY_KEY), jnp.asarray(states),
                 jnp.asarray(theta.means, self._dtype()),
-                scaled_log_sigma(self.hyper.log_sigma, self._scale(), self.config.deltas), first, order=self.config.deltas,
+                scaled_log_sigma(self.hyper.log_sigma, self._scale(), self._order), first, order=self._order,
                 num_timesteps=num_timesteps))
             x = self._postfilter(x)
         x = self._with_offsets(x, key, num_sequences, sequences)      # every sample a new person
@@ -403,7 +403,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)      # the data with each take's offset removed
         if self.config.deltas:      # the maximum-likelihood trajectory (posehmm.models.dynamic)
             out = dynamic.impute_trajectory(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix,
-                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self.config.deltas,
+                                            theta.means, xb, b.mask, b.observed, b.lengths, order=self._order,
                                             em_iters=em_iters)
         else:
             out = impute(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means, xb,
@@ -424,7 +424,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         theta, off = self._posterior_theta(b, adapt)
         b = b._replace(x=b.x - jnp.asarray(off[:, None, :], b.x.dtype))
         std = dynamic.impute_std(self.hyper.initial_probs, self.hyper.log_sigma, theta.transition_matrix, theta.means,
-                                 b.x, b.mask, b.observed, b.lengths, order=self.config.deltas)
+                                 b.x, b.mask, b.observed, b.lengths, order=self._order)
         rec = dynamic.restore_std(std, b)
         if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
             rec = [r * np.sqrt(self._scale()) for r in rec]
@@ -436,7 +436,7 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         n = b.x.shape[0]
         if not adapt and not self.config.subject_offset:
             return self._theta_batch(n), np.zeros((n, self.emission_dim))
-        fb = dynamic.to_features(b, self.config.deltas) if self.config.deltas else b
+        fb = dynamic.to_features(b, self._order) if self.config.deltas else b
         res = self._adapt_batch(fb.x, fb.mask, fb.observed, None, adapt_theta=adapt)
         return (res.theta if adapt else self._theta_batch(n)), self._offsets(res, n)
 
@@ -520,6 +520,9 @@ class AdversarialHHMM(HHMM):
         super().__init__(num_states, dtype=dtype, **config)
         AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1), deltas=self.config.deltas,
                           **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
+        if self.config.delta_windows:
+            raise InvalidValueError("HHMM-A's generator uses HTS's dynamic windows: delta_windows is for hmm and "
+                                    "hhmm-m")
         if self.config.subject_offset:
             raise InvalidValueError("HHMM-A does not learn the subject level yet (subject_offset): its generator and "
                                     "discriminator see the per-sequence transform (centre, scale_floor) instead")
@@ -582,7 +585,7 @@ class AdversarialHHMM(HHMM):
             pt = self.prior_theta()
             self.trajectory_gv = training_global_variance(statics)
             self.trajectory_scale = fit_trajectory_scale(self.hyper.initial_probs, pt.transition_matrix, pt.means,
-                                                         self.hyper.log_sigma, statics, self.config.deltas)
+                                                         self.hyper.log_sigma, statics, self._order)
         self.info = FitInfo("hhmm-a", np.asarray(info.d_loss, np.float64), info.num_epochs, True,
                             time.perf_counter() - t0, info)
         self.extra = {f"adversarial_{k}": np.asarray(getattr(info, k)) for k in LOSS_FIELDS}

@@ -124,6 +124,13 @@ class TrajectoryCalibration:
     """The HMM family's use of the two calibrations (a mixin): needs ``trajectory_scale`` and
     ``trajectory_gv`` (``(D,)`` or None), ``config.global_variance`` and ``emission_dim``."""
 
+    @property
+    def _order(self):
+        """The dynamic windows the model's features use (``config.deltas``, or its ``delta_windows``)."""
+        from ..configs.hmm import dynamic_order
+
+        return dynamic_order(self.config)
+
     def _postfilter(self, x) -> np.ndarray:
         """Samples ``x (N, T, D)`` through the global-variance postfilter when the model has one."""
         if self.config.global_variance and self.trajectory_gv is not None:
