@@ -314,3 +314,29 @@ def test_resume_with_deltas_equals_uninterrupted_run(start_d2, tmp_path):
     with pytest.raises(InvalidValueError, match="cannot resume: the checkpoint's config"):
         adv.fit_adversarial(seqs, None, seed=2, epochs=2, deltas=1, num_states=3, checkpoint_dir=tmp_path,
                             resume=True, **FAST)
+
+
+def test_hhmm_a_with_user_windows_equals_htss_when_given_htss_and_saves_others(start_d2, tmp_path):
+    """``delta_windows`` reaches the generator: HTS's windows given explicitly give exactly the default
+    run; a 5-frame delta trains, and its windows come back from the model file."""
+    from posehmm.models import AdversarialHHMM, HHMM, io
+
+    seqs, start = start_d2
+    hts = "-0.5,0,0.5;1,-2,1"
+    explicit_start = HHMM(num_states=3, deltas=2, max_iter=3, seed=0, delta_windows=hts).fit(seqs)
+    a = AdversarialHHMM(num_states=3, deltas=2, epochs=1, max_iter=3, seed=0, **FAST).fit(seqs, init=start)
+    b = AdversarialHHMM(num_states=3, deltas=2, epochs=1, max_iter=3, seed=0, delta_windows=hts,
+                        **FAST).fit(seqs, init=explicit_start)
+    for u, v in zip(a.hyper, b.hyper):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+    with pytest.raises(InvalidValueError, match="the start must model the same features"):
+        AdversarialHHMM(num_states=3, deltas=2, epochs=1, delta_windows="-0.25,-0.25,0,0.25,0.25;1,-2,1",
+                        **FAST).fit(seqs, init=start)
+    wide = "-0.25,-0.25,0,0.25,0.25;1,-2,1"
+    c = AdversarialHHMM(num_states=3, deltas=2, epochs=1, max_iter=3, seed=0, delta_windows=wide, **FAST).fit(seqs)
+    assert c.info.details.config.delta_windows == wide
+    assert not np.allclose(np.asarray(c.hyper.prior_means), np.asarray(a.hyper.prior_means))
+    io.save(c, tmp_path / "c.npz")
+    back = io.load(tmp_path / "c.npz")
+    assert back.config.delta_windows == wide
+    np.testing.assert_array_equal(back.sample(2, 3, 12).x, c.sample(2, 3, 12).x)

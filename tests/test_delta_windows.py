@@ -1,4 +1,5 @@
-"""User-given dynamic regression windows (``delta_windows``, ``fit --delta-windows``) for the HMM family."""
+"""User-given dynamic regression windows (``delta_windows``, ``fit --delta-windows``) for the HMM family
+(HHMM-A's: tests/test_adversarial_dynamic.py)."""
 
 import numpy as np
 import pytest
@@ -67,6 +68,6 @@ def test_fit_flag_sets_one_delta_per_window(tmp_path, capsys):
     assert rc == 0, err
     config = load(out).config
     assert config.deltas == 1 and config.delta_windows == "-0.25,-0.25,0,0.25,0.25"
-    rc, _, err = run(capsys, "fit", "demo", "--method", "hhmm-a", "--delta-windows=-0.5,0,0.5",
+    rc, _, err = run(capsys, "fit", "demo", "--method", "hmm", "--deltas", "2", "--delta-windows=-0.5,0,0.5",
                      "--out", tmp_path / "a.npz")
-    assert rc == 2 and "delta_windows is for hmm and hhmm-m" in err
+    assert rc == 2 and "one window per delta" in err

@@ -68,6 +68,8 @@ class AdversarialConfig:
             :math:`\\sigma` then gets no gradient and :math:`\\pi` the score of :math:`z_1`.
             Needs ``estimator`` ``"pathwise"`` or ``"score"``. With ``deltas`` the mean path is the
             noise-free maximum-likelihood trajectory along the state path.
+        delta_windows: with ``deltas``, its dynamic regression windows (:func:`posehmm.configs.hmm.parse_windows`;
+            None: HTS's).
         deltas: dynamic features of the generator (``HHMM(deltas=...)``, :mod:`posehmm.models.dynamic`):
             0 frame-wise (the paper); 1 or 2, its states model ``[static, delta(, delta-delta)]``
             and a generated sequence is the static trajectory along its state path (the
@@ -113,9 +115,13 @@ class AdversarialConfig:
                           help="what of a generated sequence the discriminator judges: its sampled frames "
                                "(default, method.md §3.2) or its noise-free state-mean path")
     deltas: int = option(0, low=0, high=2)
+    delta_windows: str | None = option(None, kind="str")
 
     def __post_init__(self):
         check(self)             # plain types; learn a tuple, so the config hashes (a static jit argument)
+        from .hmm import check_windows
+
+        check_windows(self)
         if self.scale_floor > 0 and not self.centre:
             raise InvalidValueError("scale_floor > 0 needs centre=True")
         if self.compare == "mean_path" and self.estimator == "reparam":
@@ -125,6 +131,14 @@ class AdversarialConfig:
             raise InvalidValueError(f"estimator={self.estimator!r} is not available with deltas={self.deltas}: it uses "
                                     "the frame-wise HMM emission score, and a trajectory's density given its state "
                                     "path is not the product of per-frame emissions; use estimator='pathwise'")
+
+    @property
+    def order(self):
+        """The generator's dynamic windows: ``deltas``, or the parsed ``delta_windows``
+        (:func:`posehmm.configs.hmm.dynamic_order`)."""
+        from .hmm import dynamic_order
+
+        return dynamic_order(self)
 
     def resume_key(self) -> dict:
         """Fields a resumed run must share with the checkpoint (all but ``epochs``)."""

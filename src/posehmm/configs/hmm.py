@@ -99,7 +99,7 @@ def dynamic_order(config):
     return parse_windows(config.delta_windows) if config.delta_windows else int(config.deltas)
 
 
-def _check_windows(config) -> None:
+def check_windows(config) -> None:
     if config.delta_windows is None:
         return
     from ..errors import InvalidValueError
@@ -161,7 +161,7 @@ class HMMConfig:
     def __post_init__(self):
         check(self)
         _check_subject(self)
-        _check_windows(self)
+        check_windows(self)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -255,7 +255,7 @@ class EBConfig:
     def __post_init__(self):
         check(self)
         _check_subject(self)
-        _check_windows(self)
+        check_windows(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

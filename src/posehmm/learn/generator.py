@@ -253,7 +253,7 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
     dtype = jnp.result_type(gen.prior_means)
     n, t = num_sequences, num_timesteps
     q, d_feat = gen.prior_means.shape
-    d = d_feat // (deltas + 1)      # the frames' channels: the static ones with deltas
+    d = d_feat // len(tr.delta_windows(deltas))      # the frames' channels: the static ones with deltas
     # One uniform draw for everything (each separate RNG call costs compile time), split into
     # normals (by the inverse normal CDF) and uniforms. The inverse CDF is taken of each slice, not
     # of one array of every normal: the same values, and XLA then keeps no (N, T, D) array of
@@ -294,7 +294,7 @@ def _sample(key: jax.Array, gen: GeneratorParams, num_sequences: int, num_timest
 def sample_one(key: jax.Array, gen: GeneratorParams, num_timesteps: int, *, deltas: int = 0) -> GeneratedBatch:
     """Draw :math:`\\theta \\sim P(\\theta \\mid \\hat\\alpha)`, then one sequence of ``num_timesteps``
     frames (a :class:`GeneratedBatch` without the leading axis; trajectories with ``deltas``)."""
-    out = sample_batch(key, gen, 1, int(num_timesteps), deltas=int(deltas))
+    out = sample_batch(key, gen, 1, int(num_timesteps), deltas=deltas if isinstance(deltas, tuple) else int(deltas))
     return jax.tree_util.tree_map(lambda a: a[0], out)
 
 

@@ -514,15 +514,13 @@ class AdversarialHHMM(HHMM):
                  checkpoint_dir=None, resume: bool = False, dtype=None, **config):
         from ..configs.adversarial import AdversarialConfig
 
-        shared = {"discriminator", "epochs", "centre", "scale_floor", "deltas"}     # EBConfig's, or arguments
+        shared = {"discriminator", "epochs", "centre", "scale_floor", "deltas", "delta_windows"}  # EBConfig's, or arguments
         adv_fields = {f for f in AdversarialConfig.__dataclass_fields__} - shared
         self.adversarial_options = {k: config.pop(k) for k in list(config) if k in adv_fields}
         super().__init__(num_states, dtype=dtype, **config)
         AdversarialConfig(discriminator=discriminator, epochs=max(int(epochs), 1), deltas=self.config.deltas,
+                          delta_windows=self.config.delta_windows,
                           **self.adversarial_options)        # checks every field: bad options fail now, not after HHMM-M
-        if self.config.delta_windows:
-            raise InvalidValueError("HHMM-A's generator uses HTS's dynamic windows: delta_windows is for hmm and "
-                                    "hhmm-m")
         if self.config.subject_offset:
             raise InvalidValueError("HHMM-A does not learn the subject level yet (subject_offset): its generator and "
                                     "discriminator see the per-sequence transform (centre, scale_floor) instead")
@@ -553,7 +551,7 @@ class AdversarialHHMM(HHMM):
                                         f"scale_floor={self.config.scale_floor}: the start must see the same transform")
             if init.num_states != q:
                 raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
-            if init.config.deltas != self.config.deltas:
+            if (init.config.deltas, init.config.delta_windows) != (self.config.deltas, self.config.delta_windows):
                 raise InvalidValueError(f"init has deltas={init.config.deltas} but this model deltas="
                                         f"{self.config.deltas}: the start must model the same features")
         if not (self.resume and ckpt is not None and ckpt.exists()):
@@ -572,7 +570,8 @@ class AdversarialHHMM(HHMM):
                                       checkpoint_dir=self.checkpoint_dir, resume=self.resume, callback=on_epoch,
                                       progress=progress, centre=self.config.centre,
                                       scale_floor=self.config.scale_floor if self.config.centre else 0.0,
-                                      deltas=self.config.deltas, **self.adversarial_options)
+                                      deltas=self.config.deltas, delta_windows=self.config.delta_windows,
+                                      **self.adversarial_options)
         self.hyper = _checked_hyper(hyper)
         self.tied_means = None
         self.train_theta = None

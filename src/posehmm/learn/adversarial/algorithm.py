@@ -52,7 +52,7 @@ def _draw(key, gen: GeneratorParams, mask, cfg: AdversarialConfig):
     discriminator judge them: sampled frames (trajectories with ``cfg.deltas``), or the state-mean
     path (the noise-free maximum-likelihood trajectories with ``cfg.deltas``)."""
     mean_path = cfg.compare == "mean_path"
-    drawn = draw_generated(key, gen, mask, deltas=cfg.deltas, noise=not mean_path)
+    drawn = draw_generated(key, gen, mask, deltas=cfg.order, noise=not mean_path)
     if mean_path and not cfg.deltas:
         drawn = drawn._replace(x=state_mean_path(drawn, mask))
     return drawn
@@ -113,7 +113,7 @@ def step(key: jax.Array, state: State, batch: Batch, start: GeneratorParams, *, 
                                   with_grad=cfg.estimator == "pathwise", centre=cfg.centre,
                                   scale_floor=cfg.scale_floor, smoothing=cfg.smoothing)
     g_grads, valid = generator_gradient(state.generator, fake, mr, losses, gx, estimator=cfg.estimator,
-                                        mean_path=cfg.compare == "mean_path", deltas=cfg.deltas)
+                                        mean_path=cfg.compare == "mean_path", deltas=cfg.order)
     g_grads = anchor_and_freeze(g_grads, state.generator, start, cfg)
     with jax.numpy_dtype_promotion("standard"):
         upd, g_opt_state = generator_optimizer(cfg, steps_per_epoch).update(

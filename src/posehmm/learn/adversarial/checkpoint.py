@@ -133,7 +133,9 @@ def load_checkpoint(path: Path, template: State, meta: dict) -> tuple[State, dic
                                      f"(format {_short(saved.get('format'))}, version {_short(saved.get('version'))})")
             config = saved.get("config")
             if isinstance(config, dict) and "deltas" not in config:
-                saved["config"] = {**config, "deltas": 0}   # written before the deltas option: frame-wise
+                saved["config"] = config = {**config, "deltas": 0}   # written before the deltas option: frame-wise
+            if isinstance(config, dict) and "delta_windows" not in config:
+                saved["config"] = {**config, "delta_windows": None}  # written before custom windows: HTS's
             for k in RESUME_KEYS:
                 if saved.get(k) != meta[k]:
                     raise InvalidValueError(f"{path}: cannot resume: the checkpoint's {k} ({_short(saved.get(k))}) "

@@ -152,7 +152,7 @@ def generator_gradients(gen: GeneratorParams, batch: GeneratedBatch, mask, losse
     dtype = losses.dtype
     mask = jnp.asarray(mask, bool)
     if deltas:
-        return {"pathwise": _trajectory_pathwise(gen, batch, mask, losses, dloss_dx, valid, int(deltas))}
+        return {"pathwise": _trajectory_pathwise(gen, batch, mask, losses, dloss_dx, valid, _order(deltas))}
     prior, g_logits, g_kappa, g_mu = jax.vmap(_sample_terms, in_axes=(None, 0, 0, 0, 0))(
         gen, batch.log_transition, batch.means, batch.x, mask)
     if mean_path:
@@ -219,6 +219,11 @@ def _trajectory_pathwise(gen: GeneratorParams, batch: GeneratedBatch, mask, loss
     return average_finite(per_sample, use)
 
 
+def _order(deltas):
+    """``deltas`` as a static argument: an int (HTS's windows) or a tuple of custom windows, as given."""
+    return deltas if isinstance(deltas, tuple) else int(deltas)
+
+
 @partial(jax.jit, static_argnames=("kind", "estimators", "generator_loss", "num_repeats", "deltas"))
 def _repeat_gradients(key, gen, disc, mask, kind, estimators, generator_loss, num_repeats, deltas=0):
     def one(k):
@@ -249,7 +254,7 @@ def gradient_variance(key: jax.Array, gen: GeneratorParams, disc, mask, *, discr
     mask = jnp.asarray(mask, bool)
     estimators = tuple(estimators) if estimators is not None else (("pathwise",) if deltas else ESTIMATORS)
     grads = _repeat_gradients(key, gen, disc, mask, get_discriminator(discriminator), estimators, generator_loss,
-                              int(num_repeats), int(deltas))
+                              int(num_repeats), _order(deltas))
     out = {}
     for est in estimators:
         row = {}

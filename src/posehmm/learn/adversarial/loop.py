@@ -67,17 +67,19 @@ def _training_features(seqs, order: int) -> list[np.ndarray]:
     return out
 
 
-def _init_from_hhmm_m(x, m, num_states, seed, dtype, deltas: int = 0):
+def _init_from_hhmm_m(x, m, num_states, seed, dtype, deltas: int = 0, delta_windows: str | None = None):
     """HHMM-M (Algorithm 1, :mod:`posehmm.learn.empirical_bayes`) with its defaults: the §3.2 start
     (on the already transformed sequences, when the transform is on; on their dynamic features
     with ``deltas``)."""
     from ..empirical_bayes import EBConfig, fit_empirical_bayes
 
     seqs = [x[n][m[n]] for n in range(x.shape[0])]
+    config = EBConfig(num_states=num_states, seed=int(seed), deltas=int(deltas), delta_windows=delta_windows)
     if deltas:
-        seqs = _training_features(seqs, deltas)
-    (hyper, _), _ = fit_empirical_bayes(seqs, EBConfig(num_states=num_states, seed=int(seed), deltas=int(deltas)),
-                                        dtype=dtype)
+        from ...configs.hmm import dynamic_order
+
+        seqs = _training_features(seqs, dynamic_order(config))
+    (hyper, _), _ = fit_empirical_bayes(seqs, config, dtype=dtype)
     return hyper
 
 
@@ -173,7 +175,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
         elif num_states is None or int(num_states) < 1:
             raise InvalidValueError("fit_adversarial: give init_hyper or num_states >= 1")
         else:
-            init_hyper = _init_from_hhmm_m(x, m, int(num_states), seed, dtype, cfg.deltas)
+            init_hyper = _init_from_hhmm_m(x, m, int(num_states), seed, dtype, cfg.deltas, cfg.delta_windows)
     hyper_dim = int(np.shape(init_hyper.prior_means)[-1])
     if hyper_dim != d_feat and hyper_dim % d == 0 and hyper_dim // d - 1 in (0, 1, 2):
         raise ShapeError(f"init_hyper has {hyper_dim} emission features: a deltas={hyper_dim // d - 1} model of the "
@@ -221,7 +223,7 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
                 infos.append(info)
             row = _epoch_row(infos)
             stats, spectrum = epoch_diagnostics(state.generator, gen_start, k_diag, x_dev, m_dev, centre=cfg.centre,
-                                                scale_floor=float(cfg.scale_floor), deltas=cfg.deltas)
+                                                scale_floor=float(cfg.scale_floor), deltas=cfg.order)
             row.update({k: float(v) for k, v in jax.device_get(stats).items()})
             for k in HISTORY_FIELDS:
                 history[k].append(row[k])

@@ -65,7 +65,7 @@ def draw_generated(key: jax.Array, gen: GeneratorParams, mask, *, deltas: int = 
     n, t = mask.shape
     if deltas:
         lengths = jnp.sum(jnp.asarray(mask, bool), axis=1).astype(jnp.int32)
-        fake = sample_batch(key, gen, n, t, deltas=int(deltas), lengths=lengths, noise=bool(noise))
+        fake = sample_batch(key, gen, n, t, deltas=deltas if isinstance(deltas, tuple) else int(deltas), lengths=lengths, noise=bool(noise))
     else:
         fake = sample_batch(key, gen, n, t)
     x = jnp.where(mask[..., None], fake.x, jnp.zeros_like(fake.x))  # padding is zeros, never garbage
