@@ -17,7 +17,8 @@ MAX_SEED = 2 ** 63 - 1
 """Largest seed a configuration accepts (every seed is an int in ``[0, MAX_SEED]``)."""
 
 CENTRE_HELP = ("centre every sequence on its observed mean before fitting, scoring and imputing (the mean is "
-               "added back to imputations; samples stay in the centred coordinates): carries a model over to "
+               "added back to imputations; samples draw a person's mean and scale from a prior learned over the "
+               "training sequences): carries a model over to "
                "subjects it was not trained on (docs/cross_subject.md). Off in Algorithm 1 as the paper states it; "
                "'posehmm fit' turns it on for hmm and hhmm-m unless --paper (--no-centre turns it off)")
 SCALE_FLOOR_HELP = ("with --centre, also divide each channel by max(its observed std, S) per sequence (z-units; 1 is "
@@ -199,8 +200,9 @@ class EBConfig:
         centre: (used by the model classes) centre every sequence on the mean of its observed
             entries before fitting, adapting, scoring and imputing, and add the mean back to the
             imputation: a per-sequence offset shared by all states that removes a subject's
-            posture offsets (docs/cross_subject.md). Samples and ``adapt``'s parameters live in the
-            transformed coordinates (each sequence at the training average). Scores are then
+            posture offsets (docs/cross_subject.md). ``adapt``'s parameters live in the transformed
+            coordinates; samples are people in the data's coordinates (each draws its mean and scale
+            from :class:`~posehmm.transform.TransformPrior`, learned by ``fit``). Scores are then
             conditional on each sequence's own mean: compare them only between models with the
             same transform. False is Algorithm 1 as the paper states it.
         scale_floor: with ``centre``, also divide each channel by ``max(its observed std,

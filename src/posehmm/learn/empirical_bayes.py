@@ -227,13 +227,9 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     observed = jnp.ones(x.shape, bool)   # all observed: shares the compiled MAP-EM with adapt/reconstruct
 
     # Step 3 (MAP-EM of every theta_n under the current prior), one compiled program for every call
-    def step3(h, theta0, offset0=None):
-        kw = dict(offset_kw)
-        if offset0 is not None:
-            kw["offset0"] = offset0
-        return map_em(h, theta0, x=x, mask=mask, observed=observed, centre=centre, tol=config.map_em_tol,
-                      num_iters=config.map_em_iters, transition_update=config.transition_update,
-                      tie_means=config.tie_means, **kw)
+    step3 = partial(map_em, x=x, mask=mask, observed=observed, centre=centre, tol=config.map_em_tol,
+                    num_iters=config.map_em_iters, transition_update=config.transition_update,
+                    tie_means=config.tie_means)
 
     def record(res):
         trace = np.asarray(res.trace)
@@ -255,7 +251,7 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
     map_iters: list[int] = []
     map_traces: list[np.ndarray] = []
     skipped: list[int] = []
-    res = record(step3(hyper, start_theta(hyper)))
+    res = record(step3(hyper, start_theta(hyper), **offset_kw))
     converged = False
     for _ in range(config.max_iter):
         new_hyper, nskip = hyper_update(hyper, res, centre, config)
@@ -263,7 +259,9 @@ def fit_empirical_bayes(sequences, config: EBConfig, *, init: HHMMHyper | None =
             offset_cov = offset_prior_update(hyper, res, centre, group, offset_kw["offset_prec"], config)
             offset_kw["offset_prec"] = jnp.asarray(np.linalg.inv(offset_cov), dtype)
         theta0 = res.theta if config.warm_start else start_theta(new_hyper)
-        new_res = record(step3(new_hyper, theta0, res.offset if config.warm_start else None))
+        if config.subject_offset and config.warm_start:
+            offset_kw["offset0"] = res.offset
+        new_res = record(step3(new_hyper, theta0, **offset_kw))
         skipped.append(nskip)
         hyper, res = new_hyper, new_res
         prev, cur = objective[-2], objective[-1]

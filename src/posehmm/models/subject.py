@@ -1,5 +1,7 @@
-"""The subject level of the HMM family (a mixin): one offset of the static channels per take,
-:math:`b_g \\sim \\mathcal N(0, S)`, shared by all states and all windows of the take.
+"""People in the HMM family (a mixin): the subject level, one offset of the static channels per take,
+:math:`b_g \\sim \\mathcal N(0, S)`, shared by all states and all windows of the take; and, for a model
+with the per-sequence transform, samples drawn as people through a prior over the transform
+(:class:`~posehmm.transform.TransformPrior`).
 
 Fitting estimates every training take's offset inside the learner (MAP-EM for
 :class:`~posehmm.models.HHMM`, :func:`posehmm.learn.subject.fit_em_with_offsets` for
