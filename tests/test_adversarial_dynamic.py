@@ -334,8 +334,16 @@ def test_hhmm_a_with_user_windows_equals_htss_when_given_htss_and_saves_others(s
                         **FAST).fit(seqs, init=start)
     wide = "-0.25,-0.25,0,0.25,0.25;1,-2,1"
     c = AdversarialHHMM(num_states=3, deltas=2, epochs=1, max_iter=3, seed=0, delta_windows=wide, **FAST).fit(seqs)
+    own = AdversarialHHMM(num_states=3, deltas=2, epochs=1, max_iter=3, seed=0, **FAST).fit(seqs)
     assert c.info.details.config.delta_windows == wide
-    assert not np.allclose(np.asarray(c.hyper.prior_means), np.asarray(a.hyper.prior_means))
+    assert not np.allclose(np.asarray(c.hyper.prior_means), np.asarray(own.hyper.prior_means))
+    # the generator itself draws with the windows: the same hyperparameters, other windows, other frames
+    gen = G.to_unconstrained(own.hyper)
+    lengths = jnp.full((3,), 12, jnp.int32)
+    x_hts = G.sample_batch(jax.random.PRNGKey(0), gen, 3, 12, deltas=2, lengths=lengths).x
+    x_wide = G.sample_batch(jax.random.PRNGKey(0), gen, 3, 12, deltas=dynamic.windows_of(
+        ((-0.25, -0.25, 0.0, 0.25, 0.25), (1.0, -2.0, 1.0)))[1:], lengths=lengths).x
+    assert np.all(np.isfinite(np.asarray(x_wide))) and not np.allclose(np.asarray(x_hts), np.asarray(x_wide))
     io.save(c, tmp_path / "c.npz")
     back = io.load(tmp_path / "c.npz")
     assert back.config.delta_windows == wide

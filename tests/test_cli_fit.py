@@ -140,6 +140,7 @@ def test_fit_starts_from_the_recommended_settings_and_paper_gives_the_papers(tmp
              (("--paper", "--deltas", "1"), {"deltas": 1, "subject_offset": False, **off}),
              (("--no-centre",), {"deltas": 2, "subject_offset": False, **off}),
              (("--subject-offset",), {"deltas": 2, "subject_offset": True, **off}),
+             (("--no-centre", "--subject-offset"), {"deltas": 2, "subject_offset": True, **off}),
              (("--subject-offset", "--scale-floor", "1"), {"deltas": 2, "subject_offset": True, "centre": False,
                                                            "scale_floor": 1.0}),
              (("--deltas", "0", "--scale-floor", "2"), {"deltas": 0, "centre": True, "scale_floor": 2.0})]

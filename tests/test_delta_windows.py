@@ -39,10 +39,13 @@ def test_htss_windows_given_explicitly_are_the_default_and_others_change_the_mod
     same = cls(num_states=2, deltas=2, max_iter=3, delta_windows="-0.5,0,0.5;1,-2,1").fit(seqs)
     np.testing.assert_array_equal(same.reconstruct(seqs[0], obs), hts.reconstruct(seqs[0], obs))
     np.testing.assert_array_equal(same.sample(0, 2, 12).x, hts.sample(0, 2, 12).x)
+    hts1 = cls(num_states=2, deltas=1, max_iter=3).fit(seqs)
     wide = cls(num_states=2, deltas=1, max_iter=3, delta_windows="-0.2,-0.1,0,0.1,0.2").fit(seqs)
     rec = wide.reconstruct(seqs[0], obs)
     np.testing.assert_array_equal(rec[obs], seqs[0][obs])
-    assert np.all(np.isfinite(rec)) and not np.allclose(rec, hts.reconstruct(seqs[0], obs))
+    # the windows reach the model: the same deltas with HTS's window give another model
+    assert np.all(np.isfinite(rec)) and not np.allclose(rec, hts1.reconstruct(seqs[0], obs))
+    assert not np.allclose(wide.sample(0, 2, 12).x, hts1.sample(0, 2, 12).x)
     wide.save(tmp_path / "w.npz")
     back = cls.load(tmp_path / "w.npz")
     assert back.config.delta_windows == "-0.2,-0.1,0,0.1,0.2"
@@ -52,7 +55,7 @@ def test_htss_windows_given_explicitly_are_the_default_and_others_change_the_mod
 @pytest.mark.parametrize("text, deltas, why", [
     ("-0.5,0.5", 1, "odd number"), ("a,b,c", 1, "not comma-separated"), ("0,0,0", 1, "not all zero"),
     (",".join(["0.1"] * 17), 1, "at most 15"), ("-0.5,0,0.5", 2, "one window per delta"),
-    ("-0.5,0,inf", 1, "finite")])
+    ("-0.5,0,inf", 1, "finite"), ("0.25,0.5,0.25", 1, "sum to 0")])
 def test_bad_windows_are_refused_with_the_reason(text, deltas, why):
     for config in (EBConfig, HMMConfig):
         with pytest.raises(InvalidValueError, match=why):

@@ -242,9 +242,15 @@ def test_fit_learns_one_offset_per_take_and_reconstructs_observed_entries_exactl
     rec = model.reconstruct(x, obs)
     np.testing.assert_array_equal(rec[obs], seqs[1][obs])
     assert np.all(np.isfinite(rec))
-    # the hidden channel follows the person: closer to the truth than the prior mean posture alone
+    # the hidden channel follows the person: closer to the truth than the model without its offset
     err = np.sqrt(np.mean((rec[~obs] - seqs[1][~obs]) ** 2))
-    assert err < np.sqrt(np.mean((seqs[1][~obs] - seqs[1][~obs].mean()) ** 2)) + 0.5
+    plain = model.offset_cov
+    try:
+        model.offset_cov = 1e-10 * np.eye(3)           # an offset prior that allows no offset
+        without = np.sqrt(np.mean((model.reconstruct(x, obs)[~obs] - seqs[1][~obs]) ** 2))
+    finally:
+        model.offset_cov = plain
+    assert err < 0.5 * without
 
 
 def test_samples_draw_each_person_from_the_offset_prior(fitted):
@@ -275,6 +281,56 @@ def test_model_file_round_trip_and_a_hostile_offset_covariance(fitted, tmp_path)
         write_model_file(tmp_path / "bad.npz", "hhmm-m", {**arrays, "offset_cov": bad}, meta)
         with pytest.raises(ModelFileError, match="offset_cov"):
             HHMM.load(tmp_path / "bad.npz")
+
+
+def test_the_offset_shifts_only_the_static_columns_of_dynamic_features():
+    from posehmm.learn.map_em import shifted
+
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 5, 6)))
+    off = jnp.asarray([[1.0, -2.0], [0.5, 3.0]])
+    out = np.asarray(shifted(x, off))
+    np.testing.assert_array_equal(out[..., 2:], np.asarray(x)[..., 2:])
+    np.testing.assert_allclose(out[..., :2], np.asarray(x)[..., :2] - np.asarray(off)[:, None, :], rtol=1e-15)
+
+
+def test_with_deltas_the_offset_is_the_statics_and_the_features_of_a_shifted_take_are_unchanged():
+    """A take shifted by a constant: its deltas are the same (the windows sum to 0), so a subject-level
+    model with deltas explains the shift by the offset alone and imputes the shifted take shifted."""
+    rng = np.random.default_rng(8)
+    base = np.sin(np.arange(30) / 3.0)[:, None] * np.array([1.0, -0.5])
+    seqs = [base + rng.normal(0, 0.7, 2) + 0.1 * rng.normal(size=(30, 2)) for _ in range(6)]
+    model = HHMM(num_states=2, max_iter=3, subject_offset=True, deltas=2).fit(seqs)
+    model.offset_cov = 1e6 * np.eye(2)                 # a flat prior: the offset is free
+    obs = np.ones((30, 2), bool)
+    obs[:12, 1] = False
+    a = model.reconstruct(seqs[0], obs)
+    b = model.reconstruct(seqs[0] + np.array([2.0, -1.5]), obs)
+    np.testing.assert_allclose(b, a + np.array([2.0, -1.5]), atol=1e-4)
+
+
+def test_plain_hmm_with_the_subject_level_shares_offsets_per_take_and_is_consistent(tmp_path):
+    from posehmm.models import GaussianHMM
+
+    rng = np.random.default_rng(9)
+    base = np.sin(np.arange(30) / 3.0)[:, None] * np.array([1.0, -0.5, 0.8])
+    people = rng.normal(0.0, 1.0, size=(3, 3))
+    seqs = [base + people[i % 3] + 0.2 * rng.normal(size=(30, 3)) for i in range(6)]
+    model = GaussianHMM(num_states=2, max_iter=15, subject_offset=True).fit(seqs, groups=[i % 3 for i in range(6)])
+    off = model.train_offsets
+    np.testing.assert_array_equal(off[:3], off[3:])
+    assert np.corrcoef(off[:3].ravel(), (people - people.mean(0)).ravel())[0, 1] > 0.95
+    trace = model.info.objective
+    assert np.all(np.isfinite(trace)) and trace[-1] > trace[0]
+    obs = np.ones((30, 3), bool)
+    obs[:15, 2] = False
+    rec = model.reconstruct(seqs[1], obs)
+    np.testing.assert_array_equal(rec[obs], seqs[1][obs])
+    sc = model.score(seqs[:2])
+    assert np.all(np.isfinite(sc.log_likelihood))
+    np.testing.assert_allclose(model.sample(2, 4, 10, sequences=slice(1, 3)).x, model.sample(2, 4, 10).x[1:3],
+                               rtol=1e-12)
+    model.save(tmp_path / "h.npz")
+    np.testing.assert_array_equal(GaussianHMM.load(tmp_path / "h.npz").reconstruct(seqs[1], obs), rec)
 
 
 def test_subject_offset_and_centre_are_exclusive():

@@ -176,10 +176,11 @@ def _kind_options(args, kind: str, out: Path) -> dict:
         options["deltas"] = len(parse_windows(given["delta_windows"]))
     if given.get("centre") and "subject_offset" not in given:
         options.pop("subject_offset", None)      # --centre asks for the transform instead of the subject level
-    if given.get("subject_offset") and "centre" not in given:
-        options.pop("centre", None)              # and --subject-offset for the subject level instead of it
+    if given.get("subject_offset"):                 # the subject level instead of the transform
+        if "centre" not in given:
+            options.pop("centre", None)
         if "scale_floor" not in given:
-            options.pop("scale_floor", None)
+            options.pop("scale_floor", None)     # the recommended floor belongs to the transform
     if not options.get("centre") and not options.get("subject_offset"):
         if given.get("scale_floor") is not None:
             raise InvalidValueError("--scale-floor: only with the per-sequence transform (--centre) or the subject "

@@ -22,7 +22,8 @@ CENTRE_HELP = ("centre every sequence on its observed mean before fitting, scori
                "subjects it was not trained on (docs/cross_subject.md). Off in Algorithm 1 as the paper states it; "
                "'posehmm fit' turns it on for hmm and hhmm-m unless --paper (--no-centre turns it off)")
 SCALE_FLOOR_HELP = ("with --centre, also divide each channel by max(its observed std, S) per sequence (z-units; 1 is "
-                    "a good start)")
+                    "a good start); with --subject-offset, rescale each channel about its observed mean by the same "
+                    "factor")
 
 
 DELTAS_HELP = ("dynamic features: the states also model each channel's delta (1) and delta-delta (2), HTS's "
@@ -53,7 +54,7 @@ def subject_options():
     """The subject level's fields: ``subject_offset``, ``offset_shrinkage``, ``min_offset_variance``."""
     return (option(False, flag="--subject-offset", help=SUBJECT_OFFSET_HELP),
             option(1.0, low=0.0, high=1.0, flag="--offset-shrinkage", metavar="W", help=OFFSET_SHRINKAGE_HELP),
-            option(1e-4, low=0.0, low_open=True))
+            option(1e-4, low=1e-12, high=1e6))
 
 
 def _check_subject(config) -> None:
@@ -67,14 +68,16 @@ def _check_subject(config) -> None:
 DELTA_WINDOWS_HELP = ("with --deltas: the dynamic regression windows instead of HTS's (-0.5,0,0.5 and 1,-2,1), as "
                       "coefficients centred on the frame, windows separated by ';', one per delta "
                       "(e.g. --delta-windows=-0.2,-0.1,0,0.1,0.2 for a 5-frame delta, with '=' since it starts with a "
-                      "minus; odd lengths up to 15); sets --deltas to the number of windows; stored in the model file")
+                      "minus; odd lengths up to 15, coefficients summing to 0); sets --deltas to the number of windows; "
+                      "stored in the model file")
 MAX_WINDOW = 15
 """Longest regression window (``delta_windows``): 0.5 s at 30 fps."""
 
 
 def parse_windows(text: str) -> tuple[tuple[float, ...], ...]:
     """The dynamic windows of a ``delta_windows`` string (``"-0.5,0,0.5;1,-2,1"``), checked: each an odd
-    number (at most :data:`MAX_WINDOW`) of finite coefficients, not all zero."""
+    number (at most :data:`MAX_WINDOW`) of finite coefficients, not all zero, summing to 0 (so a
+    per-sequence offset, the transform's or the subject level's, leaves the dynamic features alone)."""
     import math
 
     from ..errors import InvalidValueError
@@ -90,6 +93,9 @@ def parse_windows(text: str) -> tuple[tuple[float, ...], ...]:
                                     f"number, centred on the frame, at most {MAX_WINDOW}")
         if not all(math.isfinite(v) for v in w) or not any(w):
             raise InvalidValueError(f"delta_windows: window {i} must have finite coefficients, not all zero")
+        if abs(sum(w)) > 1e-9 * sum(abs(v) for v in w):
+            raise InvalidValueError(f"delta_windows: window {i}'s coefficients sum to {sum(w):g}; a dynamic window "
+                                    "measures change, so its coefficients sum to 0 (a constant offset has no delta)")
         windows.append(w)
     return tuple(windows)
 
@@ -207,7 +213,8 @@ class EBConfig:
             same transform. False is Algorithm 1 as the paper states it.
         scale_floor: with ``centre``, also divide each channel by ``max(its observed std,
             scale_floor)`` (per sequence; the imputation is scaled back and scores include the
-            log-Jacobian); 0 centres only.
+            log-Jacobian); 0 centres only. With ``subject_offset`` (and no ``centre``) the same factor
+            rescales each channel about its observed mean; without either it is unused.
         deltas: dynamic features (:mod:`posehmm.models.dynamic`): 0 frame-wise (the paper), 1 adds
             each channel's delta, 2 also its delta-delta; the model's emissions are then
             ``(deltas + 1) D`` features and imputations and samples are maximum-likelihood

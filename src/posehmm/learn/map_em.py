@@ -129,8 +129,7 @@ def _offset_update(hyper, means, stats, offset, centre, offset_prec, group):
     s = offset.shape[-1]
     n = offset.shape[0]
     h, p = offset_information(hyper, means, stats, offset, centre, s)
-    member = (group[None, :] == jnp.arange(n, dtype=jnp.int32)[:, None]).astype(h.dtype)     # (G = N slots, N)
-    hg, pg = member @ h, member @ p
+    hg, pg = jax.ops.segment_sum(h, group, n), jax.ops.segment_sum(p, group, n)        # (G = N slots, S)
     prec = offset_prec[None] + jax.vmap(jnp.diag)(pg)
     bg = jax.vmap(lambda a, b: jax.scipy.linalg.solve(a, b, assume_a="pos"))(prec, hg)
     return bg[group]
@@ -141,7 +140,7 @@ def _map_em(hyper, theta0, x, mask, observed, centre, tol, num_iters, use_mode, 
     dtype = jnp.result_type(x)
     shift = jnp.where(use_mode, 0.0, 1.0).astype(dtype)
     n = x.shape[0]
-    used = jnp.any(group[None, :] == jnp.arange(n, dtype=jnp.int32)[:, None], axis=1)
+    used = jax.ops.segment_sum(jnp.ones(n, jnp.int32), group, n) > 0
 
     def objective(stats, theta, offset):
         slots = jnp.zeros((n, offset.shape[-1]), dtype).at[group].set(offset)

@@ -110,10 +110,11 @@ def hmm_offsets(params, x, mask, observed, offset_prec, offset0, *, group=None, 
 def fit_em_with_offsets(params, x, mask, groups, config, *, s_dim: int, seqs, callback=None):
     """Baum-Welch of the plain HMM with the subject level, on a padded batch ``x (N, T, F)``.
 
-    Each iteration (a generalised EM step): the offsets' MAP update under the current parameters
-    (one E-step, closed form), a Baum-Welch step on the data with the new offsets removed, and ``S``
-    from the offsets' posterior expectations. Stops when the objective (log-likelihood plus the
-    offsets' log prior, before each update) changes by at most ``config.tol`` relative.
+    Each iteration: the offsets' MAP update under the current parameters (one E-step, closed form),
+    a Baum-Welch step on the data with the new offsets removed, and ``S`` from the offsets' posterior
+    expectations (empirical Bayes, as for HHMM-M: the objective is monotone between updates of ``S``,
+    not across them). Stops when the objective (log-likelihood plus the offsets' log prior, at the
+    current parameters and the new offsets) changes by at most ``config.tol`` relative.
 
     Args:
         params: the starting :class:`~posehmm.params.HMMParams` (k-means on the offset-free frames).

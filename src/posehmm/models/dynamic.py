@@ -36,7 +36,7 @@ from ..hmm import trajectory as tr
 
 LOG_2PI = math.log(2.0 * math.pi)
 
-__all__ = ["windows_of", "num_windows", "training_features", "features_with_mask", "posterior_trajectory",
+__all__ = ["windows_of", "num_windows", "half_width", "training_features", "features_with_mask", "posterior_trajectory",
            "path_trajectory", "to_features", "impute_trajectory", "impute_std", "restore_std",
            "sample_trajectories", "TRAJECTORY_KEY"]
 
@@ -52,6 +52,11 @@ def windows_of(order) -> tr.Windows:
 
 def num_windows(order) -> int:
     return len(windows_of(order))
+
+
+def half_width(order) -> int:
+    """``H``, the half-length of the longest window (a sequence loses ``H`` frames at each end in training)."""
+    return _half(windows_of(order))
 
 
 def _half(windows) -> int:

@@ -138,7 +138,8 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         if self.config.deltas:
             seqs = dynamic.training_features(seqs, self._order)
             if any(s.shape[0] == 0 for s in seqs):
-                raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
+                raise InvalidValueError(f"with deltas every training sequence needs at least "
+                                        f"{2 * dynamic.half_width(self._order) + 1} frames (its longest window)")
         dtype = default_dtype(seqs) if self.dtype is None else jax.dtypes.canonicalize_dtype(self.dtype)
         c = self.config
         start_seqs = seqs
@@ -181,7 +182,8 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
     @property
     def transform(self) -> SequenceTransform:
         """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
-        return SequenceTransform(self.config.centre, self.config.scale_floor)
+        c = self.config
+        return SequenceTransform(c.centre, c.scale_floor if (c.centre or c.subject_offset) else 0.0)
 
     def _dtype(self):
         return self.params.means.dtype

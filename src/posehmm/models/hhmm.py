@@ -218,7 +218,8 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             statics = check_sequences(sequences)
             sequences = dynamic.training_features(statics, self._order)
             if any(s.shape[0] == 0 for s in sequences):
-                raise InvalidValueError("with deltas every training sequence needs at least 3 frames")
+                raise InvalidValueError(f"with deltas every training sequence needs at least "
+                                        f"{2 * dynamic.half_width(self._order) + 1} frames (its longest window)")
         s_dim = check_sequences(statics)[0].shape[1]
         with iteration_bar(f"fit {self.kind} Q={self.num_states}", callback, progress, first=1) as cb:
             (hyper, theta), info = fit_empirical_bayes(sequences, self.config, callback=cb, dtype=self.dtype,
@@ -245,7 +246,8 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
     @property
     def transform(self) -> SequenceTransform:
         """The per-sequence transform of the ``centre`` / ``scale_floor`` options (:mod:`posehmm.transform`)."""
-        return SequenceTransform(self.config.centre, self.config.scale_floor)
+        c = self.config
+        return SequenceTransform(c.centre, c.scale_floor if (c.centre or c.subject_offset) else 0.0)
 
     def _batch(self, sequences, observed=None, *, features: bool = True):
         """A validated, padded :class:`~posehmm.models.batch.Batch`; ``observed`` is all True when not
@@ -552,8 +554,9 @@ class AdversarialHHMM(HHMM):
             if init.num_states != q:
                 raise ShapeError(f"init has Q={init.num_states} states but this model has num_states={q}")
             if (init.config.deltas, init.config.delta_windows) != (self.config.deltas, self.config.delta_windows):
-                raise InvalidValueError(f"init has deltas={init.config.deltas} but this model deltas="
-                                        f"{self.config.deltas}: the start must model the same features")
+                raise InvalidValueError(f"init has deltas={init.config.deltas} (windows {init.config.delta_windows or 'HTS'}) "
+                                        f"but this model deltas={self.config.deltas} (windows "
+                                        f"{self.config.delta_windows or 'HTS'}): the start must model the same features")
         if not (self.resume and ckpt is not None and ckpt.exists()):
             if init is None:
                 init = HHMM(num_states=q, dtype=self.dtype,

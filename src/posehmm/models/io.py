@@ -88,6 +88,11 @@ MAX_METADATA_BYTES = 16 << 20
 """Most decompressed bytes of the ``__metadata__`` member (a 0-d UTF-32 array: 4 bytes a character)."""
 MAX_JSON_DEPTH = 64
 """Deepest nesting of ``[``/``{`` the metadata JSON may have."""
+OFFSET_VAR_RANGE = (1e-12, 1e12)
+"""Bounds of the eigenvalues of a subject level's ``offset_cov`` (fitting floors them at ``min_offset_variance``)."""
+TRANSFORM_PRIOR_LIMITS = (1e12, 50.0, 25.0)
+"""Largest size of a ``transform_prior``'s means and their variances, of its log scales, and of their
+variances (a draw's scale then stays far from overflow)."""
 MAX_EMISSION_DIM = 100_000
 """Largest ``emission_dim`` (``D``) an HMM-family file may declare."""
 MAX_INFLATED_BYTES = 1 << 30
@@ -271,10 +276,10 @@ def offset_cov_of(path, arrays: dict, s: int) -> np.ndarray:
     a = np.asarray(a, np.float64) if a.dtype.kind == "f" else None
     if a is None or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, rtol=1e-10, atol=0.0):
         raise ModelFileError(f"{path}: array 'offset_cov' must be a finite symmetric floating-point matrix")
-    try:
-        np.linalg.cholesky(a)
-    except np.linalg.LinAlgError:
-        raise ModelFileError(f"{path}: array 'offset_cov' is not positive definite") from None
+    w = np.linalg.eigvalsh(a)
+    if not (w[0] >= OFFSET_VAR_RANGE[0] and w[-1] <= OFFSET_VAR_RANGE[1]):
+        raise ModelFileError(f"{path}: array 'offset_cov' must be positive definite with eigenvalues in "
+                             f"[{OFFSET_VAR_RANGE[0]:g}, {OFFSET_VAR_RANGE[1]:g}], got {w[0]:.3g} .. {w[-1]:.3g}")
     return a
 
 
@@ -293,8 +298,11 @@ def transform_prior_of(path, arrays: dict, config, s: int):
         raise ModelFileError(f"{path}: array 'transform_prior' has shape {a.shape}, expected {(4, s)}")
     if a.dtype.kind != "f" or not np.all(np.isfinite(a)) or np.any(a[1] < 0) or np.any(a[3] < 0):
         raise ModelFileError(f"{path}: array 'transform_prior' must be finite floating point with variances >= 0")
-    if np.any(np.abs(a[2]) > 700):
-        raise ModelFileError(f"{path}: array 'transform_prior' has a log scale beyond +-700")
+    lim = TRANSFORM_PRIOR_LIMITS
+    if (np.any(np.abs(a[0]) > lim[0]) or np.any(a[1] > lim[0]) or np.any(np.abs(a[2]) > lim[1])
+            or np.any(a[3] > lim[2])):
+        raise ModelFileError(f"{path}: array 'transform_prior' is out of range (means and their variances up to "
+                             f"{lim[0]:g}, log scales up to {lim[1]:g} in size, their variances up to {lim[2]:g})")
     return TransformPrior.from_array(a)
 
 

@@ -47,8 +47,9 @@ class SubjectLevel:
     def _start_offsets(self, x, mask, observed):
         """``(N, D)`` where the MAP offsets of new sequences start: each channel's observed mean minus the
         model's average posture (:func:`stationary_posture`), 0 for a channel with no observed entry.
-        (The training takes start the same way; from 0 the first E-step of a new person sees every
-        state far away and gives its frames to one or two of them.)"""
+        (The training takes start likewise, at their mean minus the mean of all training frames; from
+        0 the first E-step of a new person sees every state far away and gives its frames to one or
+        two of them.)"""
         d = self.emission_dim
         a, means = self._posture_params()
         posture = stationary_posture(a, means, d)

@@ -162,8 +162,13 @@ def fit_adversarial(sequences, init_hyper: HHMMHyper | None = None, *, seed: int
     x, m = _as_batch(sequences, mask, np.dtype(dtype))
     x = np.asarray(standardise_batch(jnp.asarray(x), jnp.asarray(m), cfg.centre, cfg.scale_floor))
     n, t_max, d = x.shape
-    if cfg.deltas and np.any(m.sum(axis=1) < 3):
-        raise InvalidValueError("fit_adversarial: with deltas every sequence needs at least 3 frames")
+    if cfg.deltas:
+        from ...hmm.trajectory import delta_windows
+
+        need = 2 * max(len(w) // 2 for w in delta_windows(cfg.order)) + 1
+        if np.any(m.sum(axis=1) < need):
+            raise InvalidValueError(f"fit_adversarial: with deltas every sequence needs at least {need} frames "
+                                    "(its longest window)")
     d_feat = d * (cfg.deltas + 1)        # the generator's emission features ([static | delta ...] with deltas)
     if saved is not None and num_states is not None and isinstance(saved.get("num_states"), int) \
             and int(num_states) != saved["num_states"]:
