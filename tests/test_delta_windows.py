@@ -30,6 +30,17 @@ def test_features_of_custom_windows_are_the_hand_computed_regressions():
         np.testing.assert_allclose(f[t - h], np.concatenate([x[t], want_d, want_dd]), rtol=1e-12, atol=1e-15)
 
 
+def test_htss_windows_are_the_default_order():
+    from posehmm.configs.hmm import dynamic_order
+    from posehmm.hmm import trajectory as tr
+
+    assert dynamic_order(HMMConfig(deltas=2, delta_windows="-0.5,0,0.5;1,-2,1")) == 2
+    assert dynamic_order(HMMConfig(deltas=1, delta_windows="-0.5, 0, 0.5")) == 1
+    wide = dynamic_order(HMMConfig(deltas=1, delta_windows="-0.2,-0.1,0,0.1,0.2"))
+    assert tr.delta_windows(wide) == ((1.0,), (-0.2, -0.1, 0.0, 0.1, 0.2))
+    assert tr.delta_windows(2) == ((1.0,),) + tuple(tuple(w) for w in tr.DELTA_WINDOWS[1:])
+
+
 @pytest.mark.parametrize("cls", [GaussianHMM, HHMM])
 def test_htss_windows_given_explicitly_are_the_default_and_others_change_the_model(cls, tmp_path):
     seqs = walks()

@@ -108,8 +108,8 @@ def _cli(capsys, *args):
 
 # Slow: ~7 s, nearly all compiling the HMM programs at the real running shapes, which no other test
 # uses. The same reproduce() pipeline (tables.md beside results.json, the paper's columns) runs in the
-# default suite in test_reproduce_extra.py (CRBM rows), and CI's `posehmm reproduce --quick` runs the
-# HMM, HHMM-M and HHMM-A rows end to end on the real data.
+# default suite in test_reproduce_extra.py (CRBM rows); the slow reproduce tests there and
+# tests/test_adversarial.py run the HMM-family rows end to end on the real data.
 @pytest.mark.slow
 def test_reproduce_tiny_run_tables_match_json(data_root, tmp_path):
     from posehmm.experiments.reproduce import ReproduceConfig, reproduce

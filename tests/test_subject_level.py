@@ -343,7 +343,7 @@ def centred():
     rng = np.random.default_rng(6)
     base = np.sin(np.arange(30) / 3.0)[:, None] * np.array([1.0, -0.5, 0.8])
     seqs = [base * (1 + 0.5 * i % 3) + rng.normal(0, 1, 3) + 0.2 * rng.normal(size=(30, 3)) for i in range(6)]
-    return HHMM(num_states=2, max_iter=3, centre=True, scale_floor=0.5, deltas=2).fit(seqs), seqs
+    return HHMM(num_states=2, max_iter=3, centre=True, scale_floor=0.5).fit(seqs), seqs
 
 
 def test_the_transform_prior_is_the_maximum_likelihood_gaussian_of_the_training_transforms(centred):

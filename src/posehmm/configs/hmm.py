@@ -100,10 +100,18 @@ def parse_windows(text: str) -> tuple[tuple[float, ...], ...]:
     return tuple(windows)
 
 
+HTS_WINDOWS = ((-0.5, 0.0, 0.5), (1.0, -2.0, 1.0))
+"""HTS's dynamic windows (:data:`posehmm.hmm.trajectory.DELTA_WINDOWS` without the static one)."""
+
+
 def dynamic_order(config):
     """What the dynamic-feature functions take as ``order``: ``config.deltas``, or the parsed
-    ``config.delta_windows`` (a tuple of windows) when given."""
-    return parse_windows(config.delta_windows) if config.delta_windows else int(config.deltas)
+    ``config.delta_windows`` (a tuple of windows) when given and not HTS's own (which are then the int,
+    so they share the default's compiled programs and numbers)."""
+    if not config.delta_windows:
+        return int(config.deltas)
+    windows = parse_windows(config.delta_windows)
+    return int(config.deltas) if windows == HTS_WINDOWS[: len(windows)] else windows
 
 
 def check_windows(config) -> None:
