@@ -316,6 +316,7 @@ def test_resume_with_deltas_equals_uninterrupted_run(start_d2, tmp_path):
                             resume=True, **FAST)
 
 
+@pytest.mark.slow
 def test_hhmm_a_with_user_windows_equals_htss_when_given_htss_and_saves_others(start_d2, tmp_path):
     """``delta_windows`` reaches the generator: HTS's windows given explicitly give exactly the default
     run; a 5-frame delta trains, and its windows come back from the model file."""

@@ -73,6 +73,7 @@ def test_bad_windows_are_refused_with_the_reason(text, deltas, why):
             config(deltas=deltas, delta_windows=text)
 
 
+@pytest.mark.slow
 def test_fit_flag_sets_one_delta_per_window(tmp_path, capsys):
     from posehmm.models import load
 
