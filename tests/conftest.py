@@ -65,7 +65,18 @@ def pytest_cmdline_main(config):
         config.option.dist = "loadgroup"
 
 
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+"""XLA flags of the default suite (``-m 'not slow'``, pyproject's addopts): its programs are small and
+run once, and most of its cold time is compilation, which these cut by about 30 % (measured: 164 s ->
+115-118 s). The slow set keeps XLA's default optimisation: at level 0 HHMM-A's generator gradients
+come out non-finite on real walking (tests/test_adversarial.py). Set before the backend starts (the
+first computation comes at collection), inherited by the ``posehmm`` subprocesses; a user's own
+``XLA_FLAGS`` is kept."""
+
+
 def pytest_configure(config):
+    if (config.getoption("markexpr", "") or "").strip() == "not slow" and "XLA_FLAGS" not in os.environ:
+        os.environ["XLA_FLAGS"] = FAST_COMPILE
     # The marker is pytest-xdist's; registered here too so --strict-markers accepts it without xdist.
     config.addinivalue_line("markers", "xdist_group(name): run in the same pytest-xdist worker as the group")
     if hasattr(config, "workerinput"):
