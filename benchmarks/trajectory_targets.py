@@ -21,6 +21,7 @@ import argparse
 import time
 
 import numpy as np
+from _loso import Rows, loso_data
 
 PARTS = ("left_leg", "right_arm")
 SIGMAS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
@@ -62,9 +63,8 @@ def main() -> None:
     from posehmm.runtime import enable_x64
 
     enable_x64()
-    from posehmm.data.preprocess import Pipeline
-    from posehmm.datasets import load_cmu, resolve_root
-    from posehmm.experiments.loso import _model_view, _windows, loso_folds
+    from posehmm.datasets import resolve_root
+    from posehmm.experiments.loso import _model_view
     from posehmm.experiments.protocol import reconstruct_hidden
     from posehmm.metrics.reconstruction import reconstruction_scores
     from posehmm.metrics.synthesis import synthesis_scores
@@ -72,23 +72,9 @@ def main() -> None:
 
     root = resolve_root(args.data_dir)
     for action in args.actions:
-        motions = load_cmu(action, root=root, strict=False)
-        by_trial: dict[str, list] = {}
-        for m in motions:
-            by_trial.setdefault(m.meta["trial"], []).append(m)
-        rows: dict[str, dict[str, list]] = {}
-
-        def add(name, key, value):
-            rows.setdefault(name, {}).setdefault(key, []).append(value)
-
-        for fold in loso_folds(action, list(by_trial)):
-            if not fold.train:
-                continue
-            train_m = [m for t in fold.train for m in by_trial[t]]
-            pipeline = Pipeline.fit(train_m, window=60, stride=30)
-            train = _windows(pipeline, train_m, 10)
-            tests = {g: _windows(pipeline, [m for t in trials for m in by_trial[t]], 30)
-                     for g, trials in (("same", fold.same_subject), ("cross", fold.cross_subject))}
+        rows = Rows()
+        add = rows.add
+        for fold, pipeline, train, _, tests, _ in loso_data(root, action):
             groups, deg = pipeline.channel_groups(), pipeline.degrees_per_unit()
             held = [s for seqs in tests.values() for s in seqs]
             for seed in args.seeds:
