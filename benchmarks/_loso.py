@@ -52,3 +52,11 @@ class Rows(dict):
 
     def add(self, name: str, key: str, value) -> None:
         self.setdefault(name, {}).setdefault(key, []).append(value)
+
+
+def loso_arguments(ap) -> None:
+    """The options every target benchmark takes: ``--data-dir``, ``--actions``, ``--seeds``, ``--states``."""
+    ap.add_argument("--data-dir", default="../shared/data")
+    ap.add_argument("--actions", nargs="+", default=["walking"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--states", type=int, default=10)

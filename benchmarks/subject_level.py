@@ -25,7 +25,7 @@ import argparse
 import time
 
 import numpy as np
-from _loso import Rows, loso_data
+from _loso import Rows, loso_arguments, loso_data
 
 PARTS = ("left_leg", "right_arm")
 
@@ -78,10 +78,7 @@ def posture_spread(xs) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-dir", default="../shared/data")
-    ap.add_argument("--actions", nargs="+", default=["walking"])
-    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
-    ap.add_argument("--states", type=int, default=10)
+    loso_arguments(ap)
     ap.add_argument("--models", nargs="+", default=list(DEFAULT_SET), help="names of MODELS to run")
     ap.add_argument("--num-generated", type=int, default=60)
     args = ap.parse_args()

@@ -21,7 +21,7 @@ import argparse
 import time
 
 import numpy as np
-from _loso import Rows, loso_data
+from _loso import Rows, loso_arguments, loso_data
 
 PARTS = ("left_leg", "right_arm")
 SIGMAS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
@@ -45,10 +45,7 @@ def velocity_energy(xs) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-dir", default="../shared/data")
-    ap.add_argument("--actions", nargs="+", default=["walking"])
-    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
-    ap.add_argument("--states", type=int, default=10)
+    loso_arguments(ap)
     ap.add_argument("--deltas", type=int, default=2)
     ap.add_argument("--num-generated", type=int, default=60)
     ap.add_argument("--transform", choices=("default", "standardise", "subject"), default="default",
