@@ -34,6 +34,7 @@ LAYERS = [
     {"data"},
     {"datasets"},
     {"metrics"},
+    {"fill"},
     {"viz"},
     {"experiments"},
     {"cli"},

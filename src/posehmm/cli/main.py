@@ -32,6 +32,7 @@ COMMAND_MODULES = [
     "posehmm.cli.animate",
     "posehmm.cli.view",
     "posehmm.cli.evaluate",
+    "posehmm.cli.fill",
     "posehmm.cli.reproduce",
 ]
 

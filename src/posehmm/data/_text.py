@@ -37,18 +37,18 @@ def split_lines(text: str) -> list[str]:
 
 
 def parse_float(token: str, where: str, what: str = "a number", *, allow_inf: bool = False,
-                bounded: bool = False) -> float:
+                allow_nan: bool = False, bounded: bool = False) -> float:
     """``float(token)``, finite, or :class:`DataFormatError` ``"<where>: expected <what>, got '<token>'"``.
 
     ``bounded``: also refuse a finite magnitude above :data:`~posehmm.data.motion.MAX_ABS_VALUE`
     (lengths, offsets: values that meet the channels in forward kinematics); with ``allow_inf``,
-    ``inf`` and ``-inf`` themselves still pass.
+    ``inf`` and ``-inf`` themselves still pass. ``allow_nan``: a NaN token (a missing value) passes.
     """
     try:
         value = float(token)
     except ValueError:
         raise DataFormatError(f"{where}: expected {what}, got {_show(token)}") from None
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+    if (math.isnan(value) and not allow_nan) or (math.isinf(value) and not allow_inf):
         raise DataFormatError(f"{where}: expected {what} (finite), got {_show(token)}")
     if bounded and math.isfinite(value) and abs(value) > MAX_ABS_VALUE:
         raise DataFormatError(f"{where}: expected {what} within ±{bound_text()}, got {_show(token)}")
@@ -75,9 +75,9 @@ def numeric_table(rows, row_lines, source: str) -> np.ndarray:
 
 
 def parse_floats(tokens, where: str, what: str = "a number", *, allow_inf: bool = False,
-                 bounded: bool = False) -> list[float]:
+                 allow_nan: bool = False, bounded: bool = False) -> list[float]:
     """:func:`parse_float` of every token."""
-    return [parse_float(t, where, what, allow_inf=allow_inf, bounded=bounded) for t in tokens]
+    return [parse_float(t, where, what, allow_inf=allow_inf, allow_nan=allow_nan, bounded=bounded) for t in tokens]
 
 
 def _show(token: str, limit: int = 40) -> str:

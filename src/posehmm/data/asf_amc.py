@@ -263,7 +263,7 @@ def _check_bone_bounds(b: dict, source: str) -> None:
 # --------------------------------------------------------------------------- AMC
 
 
-def read_amc(path, asf, *, frame_rate: float = CMU_FRAME_RATE) -> Motion:
+def read_amc(path, asf, *, frame_rate: float = CMU_FRAME_RATE, allow_missing: bool = False) -> Motion:
     """Read an AMC motion file.
 
     Args:
@@ -271,10 +271,12 @@ def read_amc(path, asf, *, frame_rate: float = CMU_FRAME_RATE) -> Motion:
         asf: its skeleton: an ASF path or an :class:`~posehmm.data.skeleton.AsfSkeleton` (another
             subject's ASF works when the DOF layout matches).
         frame_rate: frames per second (not stored in AMC files; CMU captures at 120).
+        allow_missing: read a ``nan`` value as a missing value (NaN, counted in ``meta["missing"]``)
+            instead of refusing it; ``inf`` is still refused.
 
     Returns:
         A :class:`Motion` with ``(T, C)`` channel values as written in the file, the skeleton,
-        and ``meta`` keys ``format``, ``asf``, ``angle_unit``, ``first_frame``.
+        and ``meta`` keys ``format``, ``asf``, ``angle_unit``, ``first_frame`` (and ``missing``).
 
     Raises:
         DataFormatError: ``"<path>:<line>: ..."`` for an unknown bone, a wrong value count, a
@@ -284,7 +286,8 @@ def read_amc(path, asf, *, frame_rate: float = CMU_FRAME_RATE) -> Motion:
     """
     skeleton, asf_source = _skeleton(asf)
     text, source = load_text(path)
-    return parse_amc(text, skeleton, source, frame_rate=frame_rate, asf_source=asf_source)
+    return parse_amc(text, skeleton, source, frame_rate=frame_rate, asf_source=asf_source,
+                     allow_missing=allow_missing)
 
 
 def _skeleton(asf) -> tuple[AsfSkeleton, str | None]:
@@ -296,8 +299,9 @@ def _skeleton(asf) -> tuple[AsfSkeleton, str | None]:
 
 
 def parse_amc(text: str | bytes, skeleton: AsfSkeleton, source: str = "<amc>", *,
-              frame_rate: float = CMU_FRAME_RATE, asf_source: str | None = None) -> Motion:
-    """Parse AMC text with a given skeleton (see :func:`read_amc`)."""
+              frame_rate: float = CMU_FRAME_RATE, asf_source: str | None = None,
+              allow_missing: bool = False) -> Motion:
+    """Parse AMC text with a given skeleton (see :func:`read_amc`; ``allow_missing`` reads ``nan`` as NaN)."""
     if not isinstance(skeleton, AsfSkeleton):
         raise InvalidValueError(f"skeleton must be an AsfSkeleton, got {type(skeleton).__name__}")
     frame_rate = checked_frame_rate(frame_rate)
@@ -329,19 +333,21 @@ def parse_amc(text: str | bytes, skeleton: AsfSkeleton, source: str = "<amc>", *
         raise DataFormatError(f"{source}:{lineno + 1}: expected a frame number (the file has no frames)")
     meta = {"format": "amc", "asf": asf_source, "angle_unit": angle_unit,
             "first_frame": int(text[pos:nl].strip()), "header": header}
-    fast = _parse_body_fast(text, pos, layout)
+    fast = _parse_body_fast(text, pos, layout, allow_missing)
     if fast is not None:
         channel_names, data = fast
     else:
         lines = split_lines(text)
-        channel_names, data = _parse_body(lines, lineno, layout, skeleton, source)
+        channel_names, data = _parse_body(lines, lineno, layout, skeleton, source, allow_missing)
+    if allow_missing:
+        meta["missing"] = int(np.isnan(data).sum())
     check_channel_bound(data, channel_names, source, _amc_locator(text, lineno, meta["first_frame"], channel_names))
     return Motion(channels=data, channel_names=channel_names, frame_rate=frame_rate, skeleton=skeleton,
                   source=source if not source.startswith("<") else None, meta=meta)
 
 
-# Numbers-only tokens: stricter than the line parser, so any other file takes the slow path.
-_TOKEN_RUN = r"((?:[ \t]++[-+0-9.eE]++){%d})[ \t]*+\r?\n"
+# Number (or nan) tokens: stricter than the line parser, so any other file takes the slow path.
+_TOKEN_RUN = r"((?:[ \t]++[-+0-9.eEnNaA]++){%d})[ \t]*+\r?\n"
 
 
 def _amc_locator(text: str, first_index: int, first_frame: int, channel_names):
@@ -368,7 +374,8 @@ def _amc_locator(text: str, first_index: int, first_frame: int, channel_names):
     return locate
 
 
-def _parse_body_fast(text: str, start: int, layout: dict) -> tuple[tuple[str, ...], np.ndarray] | None:
+def _parse_body_fast(text: str, start: int, layout: dict,
+                     allow_nan: bool = False) -> tuple[tuple[str, ...], np.ndarray] | None:
     """Regex fast path for the usual layout (same bone order in every frame, one line per bone).
 
     Returns None whenever anything deviates; the line-by-line parser then reads the file (and
@@ -401,13 +408,14 @@ def _parse_body_fast(text: str, start: int, layout: dict) -> tuple[tuple[str, ..
         data = np.array(" ".join(chunks).split(), dtype=np.float64)
     except ValueError:
         return None
-    if not np.isfinite(data).all():
+    if (np.isinf(data) if allow_nan else ~np.isfinite(data)).any():
         return None
     names = tuple(f"{seg}_{d}" for seg in order for d in layout[seg])
     return names, data.reshape(len(chunks), len(names))
 
 
-def _parse_body(lines: list[str], i: int, layout: dict, skeleton: AsfSkeleton, source: str):
+def _parse_body(lines: list[str], i: int, layout: dict, skeleton: AsfSkeleton, source: str,
+                allow_nan: bool = False):
     """Line-by-line AMC frames parser: any bone order per frame, blank lines, precise errors."""
     n = len(lines)
     ref_order: tuple[str, ...] | None = None
@@ -470,11 +478,11 @@ def _parse_body(lines: list[str], i: int, layout: dict, skeleton: AsfSkeleton, s
     num_frames = len(frame_lines)
     try:
         data = np.array(flat, dtype=np.float64)
-        ok = bool(np.isfinite(data).all())
+        ok = not (np.isinf(data) if allow_nan else ~np.isfinite(data)).any()
     except ValueError:
         ok = False
     if not ok:
-        _locate_bad_number(lines, frame_lines, source)
+        _locate_bad_number(lines, frame_lines, source, allow_nan)
     return channel_names, data.reshape(num_frames, len(channel_names))
 
 
@@ -487,11 +495,11 @@ def _frame_error(source, frame_line, number, order, counts, end, at_eof) -> None
                           f"{', '.join(missing)}" + (" (truncated file?)" if at_eof else ""))
 
 
-def _locate_bad_number(lines, frame_lines, source) -> None:
+def _locate_bad_number(lines, frame_lines, source, allow_nan: bool = False) -> None:
     start = frame_lines[0]
     for idx in range(start, len(lines)):
         parts = lines[idx].split()
         if not parts or (parts[0].isascii() and parts[0].isdigit()):
             continue
-        parse_floats(parts[1:], f"{source}:{idx + 1}", f"a number for {parts[0][:40]}")
+        parse_floats(parts[1:], f"{source}:{idx + 1}", f"a number for {parts[0][:40]}", allow_nan=allow_nan)
     raise DataFormatError(f"{source}: could not read the channel values")  # pragma: no cover

@@ -22,16 +22,18 @@ from .skeleton import BVH_CHANNEL_TO_DOF, BvhJoint, BvhSkeleton
 __all__ = ["read_bvh", "parse_bvh"]
 
 
-def read_bvh(path, *, frame_rate: float | None = None) -> Motion:
+def read_bvh(path, *, frame_rate: float | None = None, allow_missing: bool = False) -> Motion:
     """Read a BVH file.
 
     Args:
         path: the ``.bvh`` file.
         frame_rate: override the rate given by ``Frame Time``.
+        allow_missing: read a ``nan`` channel value as a missing value (NaN, counted in
+            ``meta["missing"]``) instead of refusing it; ``inf`` is still refused.
 
     Returns:
         A :class:`Motion` with ``(T, C)`` channel values (degrees, file length units), a
-        :class:`~posehmm.data.skeleton.BvhSkeleton`, and ``meta["frame_time"]``.
+        :class:`~posehmm.data.skeleton.BvhSkeleton`, and ``meta["frame_time"]`` (and ``missing``).
 
     Raises:
         DataFormatError: ``"<path>:<line>: expected ..."`` for a missing ``HIERARCHY``/``MOTION``
@@ -41,11 +43,12 @@ def read_bvh(path, *, frame_rate: float | None = None) -> Motion:
             frames than ``Frames:`` says.
     """
     text, source = load_text(path)
-    return parse_bvh(text, source, frame_rate=frame_rate)
+    return parse_bvh(text, source, frame_rate=frame_rate, allow_missing=allow_missing)
 
 
-def parse_bvh(text: str | bytes, source: str = "<bvh>", *, frame_rate: float | None = None) -> Motion:
-    """Parse BVH text (see :func:`read_bvh`)."""
+def parse_bvh(text: str | bytes, source: str = "<bvh>", *, frame_rate: float | None = None,
+              allow_missing: bool = False) -> Motion:
+    """Parse BVH text (see :func:`read_bvh`; ``allow_missing`` reads ``nan`` channel values as NaN)."""
     lines = split_lines(decode(text))
     # Hierarchy: a stream of (token, line) up to MOTION.
     tokens: list[tuple[str, int]] = []
@@ -120,17 +123,20 @@ def parse_bvh(text: str | bytes, source: str = "<bvh>", *, frame_rate: float | N
                               f"{len(rows)} (truncated file?)")
     try:
         data = np.array(" ".join(rows).split(), dtype=np.float64)
-        ok = bool(np.isfinite(data).all())
+        ok = not (np.isinf(data) if allow_missing else ~np.isfinite(data)).any()
     except ValueError:
         ok = False
     if not ok:
         for row, lineno in zip(rows, row_lines):
             for k, tok in enumerate(row.split()):
-                parse_float(tok, f"{source}:{lineno}", f"a number for channel {skeleton.channel_names[k]}")
+                parse_float(tok, f"{source}:{lineno}", f"a number for channel {skeleton.channel_names[k]}",
+                            allow_nan=allow_missing)
         raise DataFormatError(f"{source}: could not read the channel values")  # pragma: no cover
     data = data.reshape(num_frames, num_channels)
     check_channel_bound(data, skeleton.channel_names, source, lambda t, c: (f"frame {t + 1}", row_lines[t]))
     meta = {"format": "bvh", "angle_unit": "deg", "frame_time": frame_time}
+    if allow_missing:
+        meta["missing"] = int(np.isnan(data).sum())
     return Motion(channels=data, channel_names=skeleton.channel_names, frame_rate=float(frame_rate),
                   skeleton=skeleton, source=source if not source.startswith("<") else None, meta=meta)
 

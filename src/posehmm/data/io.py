@@ -67,7 +67,8 @@ def find_asf(amc_path) -> Path:
     raise DataFormatError(f"{p}: no skeleton found for this AMC (looked for {tried}); pass one with --asf FILE")
 
 
-def read_motion(path, asf=None, *, frame_rate: float | None = None, format: str | None = None):
+def read_motion(path, asf=None, *, frame_rate: float | None = None, format: str | None = None,
+                allow_missing: bool = False):
     """Read a motion file of any supported format into a :class:`~posehmm.data.motion.Motion`.
 
     Args:
@@ -76,9 +77,11 @@ def read_motion(path, asf=None, *, frame_rate: float | None = None, format: str 
         asf: ASF path or :class:`~posehmm.data.skeleton.AsfSkeleton` for AMC files.
         frame_rate: override the format's frame rate (AMC and exp-map: 120; MHAD: from timestamps).
         format: force a format from :data:`FORMATS` instead of detecting it.
+        allow_missing: read ``nan`` values as missing (NaN, counted in ``meta["missing"]``); AMC and BVH only.
 
     Raises:
-        DataFormatError: malformed file (``path:line: ...``), unknown format or missing ASF.
+        DataFormatError: malformed file (``path:line: ...``), unknown format, missing ASF, or
+            ``allow_missing`` for an exp-map or MHAD file.
         OSError: the file cannot be opened.
     """
     if not Path(path).exists():
@@ -87,6 +90,10 @@ def read_motion(path, asf=None, *, frame_rate: float | None = None, format: str 
     if fmt not in FORMATS:
         raise DataFormatError(f"unknown motion format {fmt!r}; expected one of {', '.join(FORMATS)}")
     kwargs = {} if frame_rate is None else {"frame_rate": frame_rate}
+    if allow_missing:
+        if fmt not in ("amc", "bvh"):
+            raise DataFormatError(f"{path}: missing values are only read from AMC and BVH files")
+        kwargs["allow_missing"] = True
     if fmt == "amc":
         return read_amc(path, asf if asf is not None else find_asf(path), **kwargs)
     if asf is not None:

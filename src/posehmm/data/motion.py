@@ -66,9 +66,10 @@ def first_out_of_bound(channels: np.ndarray) -> tuple[int, int] | None:
     if x.size == 0:
         return None
     with np.errstate(invalid="ignore"):
-        if not np.abs(x).max() > MAX_ABS_VALUE:      # NaN is not this check's business
-            return None
-        t, c = np.argwhere(np.abs(x) > MAX_ABS_VALUE)[0]
+        big = np.abs(x) > MAX_ABS_VALUE      # NaN is not this check's business (nor does it hide a big value)
+    if not big.any():
+        return None
+    t, c = np.argwhere(big)[0]
     return int(t), int(c)
 
 

@@ -38,7 +38,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 
 __all__ = ["windows_of", "num_windows", "half_width", "training_features", "features_with_mask", "posterior_trajectory",
            "path_trajectory", "to_features", "impute_trajectory", "impute_std", "restore_std",
-           "sample_trajectories", "TRAJECTORY_KEY"]
+           "sample_trajectories", "imputation_draws", "TRAJECTORY_KEY"]
 
 TRAJECTORY_KEY = 0x7AC7
 """Folded into a sample's key for the trajectory draws (the states and theta keep their own stream)."""
@@ -400,6 +400,65 @@ def impute_std(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, o
     hidden, _ = _conditioning(x, observed, lengths, nb)
     var = jnp.transpose(tr.inverse_diagonal(chol), (1, 0, 2))
     return jnp.where(hidden[:, nb: hidden.shape[1] - nb] > 0, jnp.sqrt(var), 0.0)
+
+
+@partial(jax.jit, static_argnames=("order", "num_draws"))
+def _trajectory_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, scale, *, order: int,
+                      num_draws: int):
+    gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
+    chol, z = _posterior_factor(gamma, mu, log_sigma, x, observed, lengths, order)     # (T, B + 1, N, D), (T, N, D)
+    nb = tr.bandwidth(windows_of(order))
+    hidden, _ = _conditioning(x, observed, lengths, nb)
+    hidden = jnp.transpose(hidden[:, nb: hidden.shape[1] - nb], (1, 0, 2))            # (T, N, D)
+    mean = tr.solve_upper(chol, z)
+
+    def one(k):        # L^{-T} eps ~ N(0, A_hh^{-1}); the fixed rows are identity rows, so they stay at 0
+        eps = jax.random.normal(k, z.shape, z.dtype) * hidden
+        return mean + jnp.sqrt(scale) * tr.solve_upper(chol, eps)
+
+    return jnp.transpose(jax.vmap(one)(jax.random.split(key, num_draws)), (0, 2, 1, 3))   # (S, N, T, D)
+
+
+def imputation_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int,
+                     num_draws: int, scale=None) -> np.ndarray:
+    """``(S, N, T, D)`` draws of the missing entries of a padded static batch ``x (N, T, D)`` (model
+    coordinates; observed entries as given, padding 0), under per-sequence ``a (N, Q, Q)``, ``mu (N, Q, K D)``.
+
+    ``order > 0``: draws from the Gaussian of :func:`impute_trajectory`'s solve, ``N(mean, scale * A_hh^{-1})``
+    given the state posteriors of the observed features: smooth, correlated across frames (``scale``
+    ``(D,)``, the trajectory covariance's fitted scale, default 1). ``order == 0``: the posterior mean plus
+    independent per-frame noise of :func:`impute_std`'s standard deviation (the mixture's moments).
+    Draw ``s`` uses ``split(key, S)[s]``.
+    """
+    num_draws = int(num_draws)
+    if order == 0:
+        from .batch import impute
+
+        mean = np.asarray(impute(initial_probs, log_sigma, a, mu, x, mask, observed))
+        std = np.asarray(impute_std(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order=0))
+        eps = np.stack([np.asarray(jax.random.normal(k, mean.shape, mean.dtype))
+                        for k in jax.random.split(key, num_draws)])
+        return mean[None] + std[None] * eps
+    d = x.shape[-1]
+    scale = jnp.ones(d, x.dtype) if scale is None else jnp.asarray(scale, x.dtype)
+    return np.asarray(_trajectory_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, jnp.asarray(lengths),
+                                        scale, order=order, num_draws=num_draws))
+
+
+def restored_draws(key, b, theta, off, xs, obs, single: bool, initial_probs, log_sigma, *, order, num_draws: int,
+                   transform, scale=None):
+    """:func:`imputation_draws` of a model's static batch ``b`` under ``theta`` with per-take offsets ``off (N, D)``,
+    back in the data's coordinates (:func:`~posehmm.models.batch.restore`): ``[draw][sequence]`` lists of
+    ``(T_n, D)`` arrays transposed to ``[sequence][draw]`` (just ``[draw]`` when ``single``)."""
+    from .._random import as_key
+    from .batch import restore
+
+    xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)
+    d = imputation_draws(as_key(key), initial_probs, log_sigma, theta.transition_matrix, theta.means, xb, b.mask,
+                         b.observed, b.lengths, order=order, num_draws=num_draws, scale=scale)
+    rec = [restore(np.asarray(ds) + off[:, None, :], b, transform, xs, obs) for ds in d]
+    per_seq = [[r[i] for r in rec] for i in range(len(xs))]
+    return per_seq[0] if single else per_seq
 
 
 def restore_std(std, batch) -> list[np.ndarray]:

@@ -320,6 +320,10 @@ class GaussianHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
             rec = [r * np.sqrt(self._scale()) for r in rec]
         return rec[0] if single else rec
 
+    def _posterior_parts(self, b, adapt: bool):
+        """``(theta, offsets, params)`` of :meth:`reconstruct_draws`: the fitted parameters, each take's offset."""
+        return self._theta_batch(b.x.shape[0]), self._subject_offsets(b), self.params
+
     def to_file(self) -> tuple[dict, dict]:
         """Arrays :data:`~posehmm.models.io.HMM_ARRAYS` and the metadata of a model file."""
         from .io import HMM_ARRAYS

@@ -46,10 +46,6 @@ from .batch import as_lists, impute, prepare, require_mask, restore
 __all__ = ["HHMM", "AdversarialHHMM", "FitInfo", "Score", "Samples", "batch_log_likelihood"]
 
 
-# ---------------------------------------------------------------------------------------------
-# Jitted kernels (module level, so repeated calls with the same shapes compile nothing)
-# ---------------------------------------------------------------------------------------------
-
 def batch_log_likelihood(hyper: HHMMHyper, theta: SequenceParams, x, mask, observed) -> jax.Array:
     """``(N,)`` :math:`\\log P(X_n \\mid \\theta_n, \\hat\\theta)` at fixed :math:`\\theta_n`.
 
@@ -431,6 +427,10 @@ class HHMM(SubjectLevel, TrajectoryCalibration, MotionModel):
         if self.config.deltas:      # the trajectory covariance's fitted scale (posehmm.models.trajectory_scale)
             rec = [r * np.sqrt(self._scale()) for r in rec]
         return rec[0] if single else rec
+
+    def _posterior_parts(self, b, adapt: bool):
+        """``(theta, offsets, params)`` of :meth:`reconstruct_draws` (see :meth:`_posterior_theta`)."""
+        return (*self._posterior_theta(b, adapt), self.hyper)
 
     def _posterior_theta(self, b, adapt: bool):
         """``(theta, offsets (N, D))`` for a static batch ``b``: MAP-adapted (when ``adapt``) or the prior

@@ -141,3 +141,19 @@ class TrajectoryCalibration:
         """The ``(D,)`` trajectory scale of samples (ones when not fitted with it)."""
         s = self.trajectory_scale
         return np.ones(self.emission_dim) if s is None else np.asarray(s)
+
+    def reconstruct_draws(self, key, x, observed, num_draws: int, *, adapt: bool = True):
+        """``num_draws`` posterior draws of ``reconstruct``'s missing entries: a list of ``(T, D)`` NumPy
+        arrays (a list of such lists for list input), observed entries as given; with deltas smooth draws
+        from the trajectory's Gaussian (:func:`posehmm.models.dynamic.imputation_draws`, covariance times
+        :attr:`trajectory_scale`), under the same per-sequence parameters and subject offsets (``adapt`` as
+        in ``reconstruct``). ``key``: a PRNG key or int seed."""
+        from .batch import as_lists, require_mask
+
+        require_mask(observed)
+        xs, obs, single = as_lists(x, observed)
+        b = self._batch(xs, obs, features=False)
+        theta, off, params = self._posterior_parts(b, adapt)
+        return dynamic.restored_draws(key, b, theta, off, xs, obs, single, params.initial_probs, params.log_sigma,
+                                      order=self._order, num_draws=num_draws, transform=self.transform,
+                                      scale=self._scale() if self.config.deltas else None)

@@ -23,7 +23,7 @@ FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
 def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str] | None = None,
                         titles: Sequence[str] | None = None, frame_rate: float | None = None,
-                        max_sequences: int = 4, max_channels: int = 6, dpi: int = 150) -> Path:
+                        max_sequences: int = 4, max_channels: int = 6, dpi: int = 150, per_row: bool = False) -> Path:
     """One row per test sequence, one column per hidden channel: true (black) and imputed (orange)
     traces, the hidden frames shaded, and (with ``stds``) the imputation's posterior band
     ``pred ± 2 std`` filled in light orange.
@@ -38,6 +38,7 @@ def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str
         titles: one label per sequence (row).
         frame_rate: label the time axis in seconds (else frames).
         max_sequences, max_channels: the first sequences, and the hidden channels that vary most.
+        per_row: each row shows its own hidden channels (titled per panel), not the first row's.
     """
     out = Path(out)
     if out.suffix.lower() not in FIGURE_FORMATS:
@@ -48,12 +49,17 @@ def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str
     stds = [None] * len(triplets) if stds is None else list(stds)[: len(triplets)]
     if len(stds) != len(triplets):
         raise InvalidValueError(f"stds has {len(stds)} arrays for {len(triplets)} sequences")
-    true0, _, hidden0 = (np.asarray(a) for a in triplets[0])
-    cols = np.flatnonzero(np.asarray(hidden0, bool).any(axis=0))
-    if cols.size == 0:
-        raise InvalidValueError("the first sequence hides no channel")
-    spread = np.asarray(true0, np.float64)[:, cols].std(axis=0)
-    cols = cols[np.argsort(-spread, kind="stable")[: max(1, int(max_channels))]]
+    def columns(true, hidden, which: str):
+        cols = np.flatnonzero(np.asarray(hidden, bool).any(axis=0))
+        if cols.size == 0:
+            raise InvalidValueError(f"the {which} sequence hides no channel")
+        t = np.asarray(true, np.float64)[:, cols]
+        spread = np.array([np.nanstd(v) if np.isfinite(v).any() else 0.0 for v in t.T])   # NaN: no truth there
+        return cols[np.argsort(-spread, kind="stable")[: max(1, int(max_channels))]]
+
+    row_cols = [columns(t, h, f"{i + 1}.") for i, (t, _, h) in enumerate(triplets)] if per_row else \
+        [columns(triplets[0][0], triplets[0][2], "first")] * len(triplets)
+    cols = max(row_cols, key=len)
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -67,8 +73,12 @@ def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str
         if sd is not None and np.shape(sd) != p.shape:
             raise InvalidValueError(f"stds[{i}] has shape {np.shape(sd)}, the imputation {p.shape}")
         time = np.arange(t.shape[0]) / (frame_rate or 1.0)
-        for j, c in enumerate(cols):
+        for j in range(len(cols)):
             ax = axes[i, j]
+            if j >= len(row_cols[i]):
+                ax.set_axis_off()
+                continue
+            c = row_cols[i][j]
             hid = np.flatnonzero(h[:, c])
             if hid.size:
                 ax.axvspan(time[hid[0]], time[hid[-1]], color="0.9", lw=0, label="hidden")
@@ -78,7 +88,7 @@ def plot_reconstruction(triplets, out, *, stds=None, channel_names: Sequence[str
             ax.plot(time, t[:, c], color="k", lw=1.2, label="true")
             ax.plot(time, p[:, c], color="C1", lw=1.2, ls="--", label="imputed")
             ax.tick_params(labelsize=7)
-            if i == 0:
+            if i == 0 or per_row:
                 ax.set_title(channel_names[c] if channel_names is not None else f"channel {c}", fontsize=8)
             if j == 0 and titles is not None:
                 ax.set_ylabel(str(titles[i]), fontsize=7)
