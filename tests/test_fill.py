@@ -127,7 +127,8 @@ def test_model_fill_keeps_observed_entries_and_equals_the_models_imputation(walk
     out = res.motion.channels
     assert np.array_equal(out[~miss], take.channels[~miss])             # bit for bit
     assert np.isfinite(out).all() and not np.allclose(out[miss], take.channels[miss])
-    # At the model's frames (every 4th at 120 -> 30 fps) the fill is the model's own imputation, mapped back.
+    # At the model's frames (every 4th at 120 -> 30 fps) the fill is the model's own imputation, mapped back,
+    # plus a linear ramp across the gap (the residual of the observed file frames at its two ends).
     z = pipeline.transform(take)
     rows = np.arange(0, take.num_frames, 4)
     obs_z = ~miss[rows][:, [take.channel_names.index(n) for n in pipeline.kept_channel_names]]
@@ -136,8 +137,10 @@ def test_model_fill_keeps_observed_entries_and_equals_the_models_imputation(walk
         c = take.channel_names.index(name)
         hid = ~obs_z[:, d]
         if hid.any():
-            diff = out[rows[hid], c] - rec[hid, d]
-            assert np.allclose((diff + 180.0) % 360.0 - 180.0, 0.0, atol=1e-6), name
+            diff = (out[rows[hid], c] - rec[hid, d] + 180.0) % 360.0 - 180.0
+            line = np.polyval(np.polyfit(rows[hid], diff, 1), rows[hid])
+            assert np.allclose(diff, line, atol=1e-6), name
+            assert np.abs(diff).max() < 0.5 * take.channels[:, c].std() + 1e-6, name
     assert res.std is not None and (res.std[miss] >= 0).all() and (res.std[~miss] == 0).all()
     assert res.std[miss].max() > 0
     assert res.model_rate == pipeline.frame_rate

@@ -23,9 +23,12 @@ Methods (:data:`METHODS`):
      three rotations are missing together, since each prepared one mixes all three);
   3. the model imputes the missing model frames given the observed ones, over the whole take as one
      sequence (a hierarchical model first adapts its per-sequence parameters to the observed part);
-  4. the imputed model frames are brought to the file's rate by a cubic spline through them and every
-     observed file frame of the channel, so the filled span joins the observed frames with a
-     continuous velocity (no jump at the seams);
+  4. the model-rate trajectory (observed and imputed model frames) is brought to the file's rate by a
+     cubic spline, and the residual of the observed file frame on either side of each missing run (the
+     detail between model frames) is ramped linearly across the run, so the filled span joins the
+     observed frames without a jump (a spline through the imputed model frames and the observed file
+     frames instead bent sharply at the seams: seam velocity 2.2x the observed, and a higher RMSE in
+     ``benchmarks/gap_filling.py``);
   5. the pipeline is inverted (the heading put back) and the observed entries are written back
      exactly as given.
 
@@ -269,7 +272,7 @@ class FillResult(NamedTuple):
 
 
 def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline=None, draws: int = 0,
-         key=0, blend: float | None = None, gaps: Sequence[Gap] | None = None) -> FillResult:
+         key=0, blend: float | None = None, gaps: Sequence[Gap] | None = None, std: bool = True) -> FillResult:
     """Fill the ``missing`` entries of ``motion`` (see the module docstring).
 
     Args:
@@ -282,6 +285,7 @@ def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline
         key: PRNG key or int seed of the draws.
         blend: gaps of at most this many seconds keep the spline (default :data:`DEFAULT_BLEND`).
         gaps: the gaps (when ``missing`` is None).
+        std: also compute the posterior standard deviation (``model``; False saves its solve).
     """
     if method not in METHODS:
         raise InvalidValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -297,7 +301,7 @@ def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline
     if model is None or pipeline is None:
         raise InvalidValueError("method 'model' needs a model and its preprocessing pipeline")
     return _model_fill(motion, miss, model, pipeline, int(draws), key,
-                       DEFAULT_BLEND if blend is None else float(blend))
+                       DEFAULT_BLEND if blend is None else float(blend), std)
 
 
 def _filled(motion: Motion, out: np.ndarray, miss: np.ndarray) -> Motion:
@@ -331,9 +335,8 @@ def _check_channels(motion: Motion, pipeline) -> None:
                                 "instead of --velocity)")
 
 
-def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: int, key, blend: float) -> FillResult:
-    from scipy.interpolate import CubicSpline
-
+def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: int, key, blend: float,
+                want_std: bool) -> FillResult:
     from .data.heading import ROOT_CHANNELS, remove_heading, restore_heading
 
     _check_channels(motion, pipeline)
@@ -370,7 +373,7 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
     if (~om).any():
         zin = np.where(om, zm, 0.0)
         rec = np.asarray(model.reconstruct(zin, om), np.float64)
-        if callable(getattr(model, "reconstruct_std", None)):
+        if want_std and callable(getattr(model, "reconstruct_std", None)):
             std_m = np.asarray(model.reconstruct_std(zin, om), np.float64)
         if num_draws:
             if not callable(getattr(model, "reconstruct_draws", None)):
@@ -385,24 +388,8 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
     t_all = np.arange(x.shape[0], dtype=np.float64)
 
     def upsample(zmodel):
-        """Model-rate values at the missing model frames -> every missing file frame (spline through them
-        and the observed file frames)."""
-        zf = z.copy()
-        for d in np.flatnonzero((~oz).any(axis=0)):
-            obs = oz[:, d]
-            knots = obs.copy()
-            knots[rows[~om[:, d]]] = True
-            vals = np.where(obs, z[:, d], 0.0)
-            vals[rows[~om[:, d]]] = zmodel[~om[:, d], d]
-            t, y = t_all[knots], vals[knots]
-            q = t_all[~obs]
-            if t.size >= 3:
-                v = CubicSpline(t, y, bc_type="not-a-knot", extrapolate=False)(q)
-                v = np.where(q < t[0], y[0], np.where(q > t[-1], y[-1], v))
-            else:
-                v = np.interp(q, t, y)
-            zf[~obs, d] = v
-        return zf
+        """Model-rate values at the missing model frames -> every missing file frame (:func:`_upsample`)."""
+        return _upsample(z, oz, rows, om, zmodel)
 
     def back(zf):
         """Model space at the file's rate -> the motion's channels, observed entries as given."""
@@ -444,6 +431,32 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
     draws = [_filled(motion, back(upsample(dm)), miss) for dm in draws_m]
     return FillResult(_filled(motion, filled, miss), miss, "model", std, tuple(spline_only), draws,
                       float(pipeline.frame_rate))
+
+
+def _upsample(z, oz, rows, om, zmodel):
+    """``(T, D)`` model space at the file's rate with the missing entries (``~oz``) filled: the model-rate
+    trajectory (``z[rows]`` where observed, ``zmodel`` where imputed) by cubic spline through every model
+    frame, plus the residual ``z - spline`` of the observed file frame on each side of a missing run,
+    ramped linearly across it, so the run starts and ends on the observed frames next to it."""
+    from scipy.interpolate import CubicSpline
+
+    t_len = z.shape[0]
+    t_all = np.arange(t_len, dtype=np.float64)
+    zf = z.copy()
+    traj = np.where(om, z[rows], zmodel)
+    for d in np.flatnonzero((~oz).any(axis=0)):
+        u = CubicSpline(rows.astype(np.float64), traj[:, d], bc_type="not-a-knot", extrapolate=True)(t_all) \
+            if rows.size >= 3 else np.interp(t_all, rows, traj[:, d])
+        for a, b in gap_runs(~oz[:, d]):
+            ea = z[a - 1, d] - u[a - 1] if a > 0 else None
+            eb = z[b, d] - u[b] if b < t_len else None
+            ea = eb if ea is None else ea
+            eb = ea if eb is None else eb
+            ea = 0.0 if ea is None else ea
+            eb = 0.0 if eb is None else eb
+            w = (t_all[a:b] - (a - 1)) / (b - a + 1)
+            zf[a:b, d] = u[a:b] + (1 - w) * ea + w * eb
+    return zf
 
 
 def _blend(full: np.ndarray, spline: np.ndarray, miss: np.ndarray, max_frames: float) -> np.ndarray:
