@@ -266,3 +266,47 @@ def test_cli_fill_out_must_have_the_inputs_format(files, capsys, tmp_path):
     rc, _, err = run(capsys, "fill", files / "01_08.amc", "--method", "linear", "--gap", "head:1:2", "--out",
                      tmp_path / "o.bvh")
     assert rc == 2 and "expected a .amc file name" in one_error_line(err)
+
+
+# ---- posterior draws ----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small():
+    from posehmm.models import GaussianHMM, HHMM
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 12, 120)
+    seqs = [np.stack([np.sin(t + p), np.cos(2 * t + p), 0.5 * np.sin(t + p)], 1) + 0.05 * rng.normal(size=(120, 3))
+            for p in rng.uniform(0, 6, 6)]
+    return seqs, [GaussianHMM(4, deltas=2, seed=0).fit(seqs), HHMM(4, deltas=2).fit(seqs)]
+
+
+def test_posterior_draws_have_the_imputations_mean_and_std(small):
+    """Monte Carlo: 400 draws' mean and std match reconstruct and reconstruct_std (a few standard errors)."""
+    seqs, models = small
+    x = seqs[0]
+    obs = np.ones_like(x, bool)
+    obs[40:60, 0] = False
+    for m in models:
+        mean, std = m.reconstruct(x, obs), m.reconstruct_std(x, obs)
+        d = np.stack(m.reconstruct_draws(0, x, obs, 400))
+        assert np.array_equal(d[:, obs], np.broadcast_to(x[obs], d[:, obs].shape))
+        se = std[~obs].max() / np.sqrt(400)
+        assert np.abs(d.mean(0) - mean).max() < 4 * se
+        assert np.abs(d.std(0) - std).max() < 4 * se / np.sqrt(2) + 1e-3
+        # neighbouring frames of a draw are correlated (a smooth trajectory, not white noise)
+        dev = d[:, 41:59, 0] - mean[41:59, 0]
+        assert np.corrcoef(dev[:, :-1].ravel(), dev[:, 1:].ravel())[0, 1] > 0.5
+
+
+def test_reconstruct_posterior_equals_the_three_separate_calls(small):
+    seqs, models = small
+    x = seqs[1]
+    obs = np.ones_like(x, bool)
+    obs[10:30, 1] = obs[70:75] = False
+    for m in models:
+        mean, std, draws = m.reconstruct_posterior(x, obs, num_draws=3, key=5)
+        assert np.allclose(mean, m.reconstruct(x, obs), atol=1e-12)
+        assert np.allclose(std, m.reconstruct_std(x, obs), atol=1e-12)
+        for a, b in zip(draws, m.reconstruct_draws(5, x, obs, 3)):
+            assert np.allclose(a, b, atol=1e-12)

@@ -372,14 +372,19 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
     std_m, draws_m = None, []
     if (~om).any():
         zin = np.where(om, zm, 0.0)
-        rec = np.asarray(model.reconstruct(zin, om), np.float64)
-        if want_std and callable(getattr(model, "reconstruct_std", None)):
-            std_m = np.asarray(model.reconstruct_std(zin, om), np.float64)
-        if num_draws:
-            if not callable(getattr(model, "reconstruct_draws", None)):
+        if callable(getattr(model, "reconstruct_posterior", None)):       # the HMM family: one adaptation
+            if num_draws and not callable(getattr(model, "reconstruct_draws", None)):
+                raise InvalidValueError(f"a {model.kind} model has no posterior to draw from")
+            rec, std_m, draws_m = model.reconstruct_posterior(zin, om, num_draws=num_draws, key=key)
+            std_m = std_m if want_std else None
+        else:
+            if num_draws:
                 raise InvalidValueError(f"a {model.kind} model has no posterior to draw from; --draws needs hmm, "
                                         f"hhmm-m or hhmm-a")
-            draws_m = [np.asarray(d, np.float64) for d in model.reconstruct_draws(key, zin, om, num_draws)]
+            rec = model.reconstruct(zin, om)
+        rec = np.asarray(rec, np.float64)
+        std_m = None if std_m is None else np.asarray(std_m, np.float64)
+        draws_m = [np.asarray(d, np.float64) for d in draws_m]
     else:
         rec = zm
         if num_draws:

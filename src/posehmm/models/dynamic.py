@@ -38,7 +38,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 
 __all__ = ["windows_of", "num_windows", "half_width", "training_features", "features_with_mask", "posterior_trajectory",
            "path_trajectory", "to_features", "impute_trajectory", "impute_std", "restore_std",
-           "sample_trajectories", "imputation_draws", "TRAJECTORY_KEY"]
+           "sample_trajectories", "imputation_draws", "trajectory_posterior", "TRAJECTORY_KEY"]
 
 TRAJECTORY_KEY = 0x7AC7
 """Folded into a sample's key for the trajectory draws (the states and theta keep their own stream)."""
@@ -417,6 +417,38 @@ def _trajectory_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, l
         return mean + jnp.sqrt(scale) * tr.solve_upper(chol, eps)
 
     return jnp.transpose(jax.vmap(one)(jax.random.split(key, num_draws)), (0, 2, 1, 3))   # (S, N, T, D)
+
+
+@partial(jax.jit, static_argnames=("order", "num_draws"))
+def _trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, scale, *, order: int,
+                          num_draws: int):
+    gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
+    chol, z = _posterior_factor(gamma, mu, log_sigma, x, observed, lengths, order)     # (T, B + 1, N, D), (T, N, D)
+    nb = tr.bandwidth(windows_of(order))
+    hidden, _ = _conditioning(x, observed, lengths, nb)
+    hidden = jnp.transpose(hidden[:, nb: hidden.shape[1] - nb], (1, 0, 2))            # (T, N, D)
+    mean = tr.solve_upper(chol, z)
+    std = jnp.where(hidden > 0, jnp.sqrt(scale * tr.inverse_diagonal(chol)), 0.0)
+
+    def one(k):
+        eps = jax.random.normal(k, z.shape, z.dtype) * hidden
+        return mean + jnp.sqrt(scale) * tr.solve_upper(chol, eps)
+
+    draws = jax.vmap(one)(jax.random.split(key, num_draws)) if num_draws else jnp.zeros((0,) + mean.shape, mean.dtype)
+    return jnp.transpose(mean, (1, 0, 2)), jnp.transpose(std, (1, 0, 2)), jnp.transpose(draws, (0, 2, 1, 3))
+
+
+def trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int,
+                         num_draws: int = 0, scale=None):
+    """``(mean (N, T, D), std (N, T, D), draws (S, N, T, D))`` of the imputation of a padded static batch in one
+    program (one set of state posteriors, one factorisation): :func:`impute_trajectory`'s mean (every channel
+    solved), :func:`impute_std` times ``sqrt(scale)`` and :func:`imputation_draws` (``order > 0`` only)."""
+    if order == 0:
+        raise ValueError("trajectory_posterior needs dynamic features (order > 0)")
+    scale = jnp.ones(x.shape[-1], x.dtype) if scale is None else jnp.asarray(scale, x.dtype)
+    out = _trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, jnp.asarray(lengths), scale,
+                                order=order, num_draws=int(num_draws))
+    return tuple(np.asarray(v) for v in out)
 
 
 def imputation_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int,

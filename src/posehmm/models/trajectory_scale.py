@@ -157,3 +157,26 @@ class TrajectoryCalibration:
         return dynamic.restored_draws(key, b, theta, off, xs, obs, single, params.initial_probs, params.log_sigma,
                                       order=self._order, num_draws=num_draws, transform=self.transform,
                                       scale=self._scale() if self.config.deltas else None)
+
+    def reconstruct_posterior(self, x, observed, *, num_draws: int = 0, key=0, adapt: bool = True):
+        """``(mean, std, draws)`` of one ``(T, D)`` sequence's missing entries under one adaptation:
+        :meth:`reconstruct`, :meth:`reconstruct_std` and ``num_draws`` of :meth:`reconstruct_draws` (a list),
+        computed together (with deltas one program: one set of state posteriors and one factorisation)."""
+        from .batch import require_mask, restore
+
+        require_mask(observed)
+        if not self.config.deltas:
+            draws = self.reconstruct_draws(key, x, observed, num_draws, adapt=adapt) if num_draws else []
+            return self.reconstruct(x, observed, adapt=adapt), self.reconstruct_std(x, observed, adapt=adapt), draws
+        from .._random import as_key
+
+        xs, obs = [np.asarray(x)], [np.asarray(observed, bool)]
+        b = self._batch(xs, obs, features=False)
+        theta, off, params = self._posterior_parts(b, adapt)
+        xb = b.x - jnp.asarray(off[:, None, :], b.x.dtype)
+        mean, std, draws = dynamic.trajectory_posterior(
+            as_key(key), params.initial_probs, params.log_sigma, theta.transition_matrix, theta.means, xb, b.mask,
+            b.observed, b.lengths, order=self._order, num_draws=num_draws, scale=self._scale())
+        rec = restore(mean + off[:, None, :], b, self.transform, xs, obs)[0]
+        sd = dynamic.restore_std(std, b)[0]
+        return rec, sd, [restore(d + off[:, None, :], b, self.transform, xs, obs)[0] for d in draws]
