@@ -310,3 +310,41 @@ def test_reconstruct_posterior_equals_the_three_separate_calls(small):
         assert np.allclose(std, m.reconstruct_std(x, obs), atol=1e-12)
         for a, b in zip(draws, m.reconstruct_draws(5, x, obs, 3)):
             assert np.allclose(a, b, atol=1e-12)
+
+
+def test_cli_fill_bvh_and_a_model_of_other_channels(files, walk, capsys, tmp_path):
+    from posehmm.data.io import read_motion
+    from posehmm.data.writers import write_bvh
+
+    _, _, take = walk
+    bvh = tmp_path / "take.bvh"
+    write_bvh(bvh, take)
+    rc, _, err = run(capsys, "fill", bvh, "--method", "spline", "--gap", "all:1:1.2", "--out", tmp_path / "o.bvh",
+                     "--quiet")
+    assert rc == 0, err
+    src, got = read_motion(bvh), read_motion(tmp_path / "o.bvh")
+    miss = missing_mask(src, [Gap("all", 1.0, 1.2)])
+    assert got.frame_rate == pytest.approx(src.frame_rate) and got.channel_names == src.channel_names
+    assert np.array_equal(got.channels[~miss], src.channels[~miss])
+    assert np.isfinite(got.channels).all()
+    rc, _, err = run(capsys, "fill", bvh, "--model", files / "walk.npz", "--gap", "all:1:1.2", "--out",
+                     tmp_path / "m.bvh", "--quiet")
+    assert rc == 2 and "trained on a skeleton with other channels" in one_error_line(err)
+
+
+def test_cli_fill_nan_values_plot_and_view(files, walk, capsys, tmp_path):
+    from posehmm.data.writers import format_amc
+
+    _, _, take = walk
+    x = take.channels.copy()
+    x[100:130, take.channel_names.index("rtibia_rx")] = 12345.5          # written as NaN below
+    text = format_amc(take.with_channels(x), take.skeleton, asf_name="01.asf").replace("12345.5", "NaN")
+    (tmp_path / "01_09.amc").write_text(text)
+    (tmp_path / "01.asf").write_text((files / "01.asf").read_text())
+    rc, out, err = run(capsys, "fill", tmp_path / "01_09.amc", "--model", files / "walk.npz", "--out",
+                       tmp_path / "o.amc", "--plot", tmp_path / "o.png", "--view", tmp_path / "o.html", "--quiet")
+    assert rc == 0, err
+    assert "30 NaN" in out
+    assert (tmp_path / "o.png").stat().st_size > 1000 and (tmp_path / "o.html").stat().st_size > 1000
+    rc, _, err = run(capsys, "evaluate", "likelihood", "--model", files / "walk.npz", tmp_path / "01_09.amc")
+    assert rc == 2 and "expected" in one_error_line(err)          # every other command still refuses NaN
