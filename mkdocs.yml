@@ -26,6 +26,7 @@ nav:
   - Cross-subject generalisation: cross_subject.md
   - Trajectories (dynamic features): trajectories.md
   - Adversarial learning (HHMM-A): adversarial.md
+  - Gap filling (posehmm fill): fill.md
   - API reference:
       - Foundation: api/foundation.md
       - Parameters: api/params.md

@@ -14,8 +14,10 @@ channels (120 fps):
 
 Scores over the gap's frames and channels: RMSE of the joint angles in degrees (differences wrapped to
 ±180), L2P (mean Euclidean distance of the part's joints in cm, by forward kinematics of the file's
-skeleton, root included), PCC (mean over channels that vary over the gap) and the seam-velocity ratio
-(``posehmm.cli.fill.seam_ratio``; the truth's own, for scale). Means over gaps, parts, takes and folds.
+skeleton, root included), PCC (mean over channels that vary over the gap; "–" where a fill is constant, as interpolation holding an
+end value) and the seam-velocity ratio (``posehmm.cli.fill.seam_ratio``: the one-frame velocity at the
+seam over the mean of the three observed before it, the larger of the two seams; the truth's own, about
+1.3-1.5 as velocity varies frame to frame, for scale). Means over gaps, parts, takes and folds.
 
     python benchmarks/gap_filling.py [--actions walking] [--seeds 0] [--states 10] [--lengths 0.1 0.25 0.5 1]
 
@@ -140,7 +142,8 @@ def main() -> None:
             print("| method | " + " | ".join(groups_) + " |")
             print("|---" * (len(groups_) + 1) + "|")
             for name, vals in rows.items():
-                cells = [f"{np.nanmean(vals[f'{g} {metric}']):.3f}" if f"{g} {metric}" in vals else "–" for g in groups_]
+                cells = [f"{np.nanmean(vals[f'{g} {metric}']):.3f}"
+                         if np.isfinite(vals.get(f"{g} {metric}", [np.nan])).any() else "–" for g in groups_]
                 print(f"| {name} | " + " | ".join(cells) + " |")
         print("\nmodel RMSE / the better of linear and spline\n")
         print("| method | " + " | ".join(groups_) + " |")

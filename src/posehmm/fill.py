@@ -279,8 +279,8 @@ def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline
         motion: the take (NaN allowed where missing).
         missing: ``(T, C)`` bool, or None for :func:`missing_mask` of ``gaps``.
         method: one of :data:`METHODS`.
-        model, pipeline: for ``"model"``: a fitted model (``reconstruct``) and its
-            :class:`~posehmm.data.preprocess.Pipeline` (``posehmm.models.io.load`` and the pipeline it stores).
+        model, pipeline: for ``"model"``: a fitted model (``reconstruct``; e.g. ``posehmm.models.io.load``) and
+            its :class:`~posehmm.data.preprocess.Pipeline` (default: the one the model file stores).
         draws: ``K`` posterior draws of the filled take besides the fill (models with ``reconstruct_draws``).
         key: PRNG key or int seed of the draws.
         blend: gaps of at most this many seconds keep the spline (default :data:`DEFAULT_BLEND`).
@@ -298,8 +298,14 @@ def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline
             raise InvalidValueError(f"draws need a model; method {method!r} interpolates")
         out = interpolate(x, miss, method, euler=euler, channel_names=motion.channel_names)
         return FillResult(_filled(motion, out, miss), miss, method, None, (), [], None)
-    if model is None or pipeline is None:
-        raise InvalidValueError("method 'model' needs a model and its preprocessing pipeline")
+    if model is None:
+        raise InvalidValueError("method 'model' needs a model (and its preprocessing pipeline)")
+    if pipeline is None:
+        from .data.preprocess import Pipeline
+
+        if not getattr(model, "preprocessing", None):
+            raise InvalidValueError("the model stores no preprocessing pipeline; pass pipeline=")
+        pipeline = Pipeline.from_dict(model.preprocessing, where="model")
     return _model_fill(motion, miss, model, pipeline, int(draws), key,
                        DEFAULT_BLEND if blend is None else float(blend), std)
 
