@@ -177,6 +177,18 @@ def test_model_fill_of_root_gaps_nan_values_and_draws(walk):
     assert np.array_equal(again.draws[1].channels, res.draws[1].channels)      # same seed, same draws
 
 
+def test_blend_keeps_the_spline_for_short_gaps(walk):
+    model, pipeline, take = walk
+    miss = missing_mask(take, [Gap("left_arm", 1.0, 1.1), Gap("right_leg", 2.0, 3.0)])
+    spline = fill(take, miss, method="spline").motion.channels
+    blended = fill(take, miss, model=model, pipeline=pipeline, blend=0.2).motion.channels
+    plain = fill(take, miss, model=model, pipeline=pipeline).motion.channels
+    short = missing_mask(take, [Gap("left_arm", 1.0, 1.1)])
+    assert np.allclose(blended[short], spline[short], atol=1e-9)
+    long = miss & ~short
+    assert np.array_equal(blended[long], plain[long]) and not np.allclose(plain[long], spline[long])
+
+
 def test_model_fill_refuses_bad_input(walk):
     model, pipeline, take = walk
     fewer = Motion(take.channels[:, 1:], take.channel_names[1:], take.frame_rate)

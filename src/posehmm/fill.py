@@ -153,7 +153,7 @@ def missing_mask(motion: Motion, gaps: Sequence[Gap] = ()) -> np.ndarray:
             cols = gap_channels(motion.channel_names, g.part)
         except InvalidValueError as exc:
             raise InvalidValueError(f"gap {g}: {exc}") from None
-        miss[rows, np.asarray(cols)[:, None].T] = True
+        miss[rows, cols] = True
     return miss
 
 
