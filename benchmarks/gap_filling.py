@@ -71,6 +71,7 @@ def main() -> None:
 
     enable_x64()
     from posehmm.cli.fill import seam_ratio
+    from posehmm.data.stages import euler_mask
     from posehmm.datasets import resolve_root
     from posehmm.fill import Gap, fill, gap_channels, gap_frames, missing_mask
     from posehmm.models import HHMM, GaussianHMM
@@ -93,6 +94,7 @@ def main() -> None:
                         models[name] = HHMM(args.states, seed=seed, **RECOMMENDED).fit(train)
                 for take in held:
                     sk = take.skeleton
+                    euler = euler_mask(take.channel_names)
                     truth_pos = np.asarray(sk.forward_kinematics(take), np.float64)
                     joint_index = {j: i for i, j in enumerate(sk.joint_names)}
                     cases = [(L, "interior", s) for L in args.lengths for s in gap_starts(take.duration, L)]
@@ -125,10 +127,10 @@ def main() -> None:
                                 rows.add(name, f"{group} rmse", r)
                                 rows.add(name, f"{group} l2p", l2p)
                                 rows.add(name, f"{group} pcc", pcc)
-                                seam = seam_ratio(out, rows_, cols)
+                                seam = seam_ratio(out, rows_, cols, euler)
                                 if seam is not None:
                                     rows.add(name, f"{group} seam", seam)
-                            seam = seam_ratio(take.channels, rows_, cols)
+                            seam = seam_ratio(take.channels, rows_, cols, euler)
                             if seam is not None:
                                 rows.add("truth", f"{group} seam", seam)
                 print(f"[{action}] -{fold.held_out} seed {seed}: {len(held)} takes, "

@@ -156,6 +156,7 @@ def test_model_fill_is_smooth_at_the_seams(walk):
     rows = gap_frames(gap, take.num_frames, take.frame_rate)
     cols = gap_channels(take.channel_names, gap.part)
     assert seam_ratio(res.motion.channels, rows, cols) < 2.0
+    assert seam_ratio(res.motion.channels, rows, cols, np.ones(take.num_channels, bool)) < 2.0
     assert seam_ratio(take.channels, rows, cols) < 2.0          # the truth, for scale
 
 
@@ -175,6 +176,25 @@ def test_model_fill_of_root_gaps_nan_values_and_draws(walk):
         assert not np.allclose(d.channels[miss], res.motion.channels[miss])
     again = fill(nan_take, miss, model=model, pipeline=pipeline, draws=2, key=3)
     assert np.array_equal(again.draws[1].channels, res.draws[1].channels)      # same seed, same draws
+
+
+def test_root_rotations_stay_on_the_takes_euler_branch(walk):
+    """A take holding its root rotation as the equal triple (rx + 180, 180 - ry, rz + 180) (|ry| past 90, as
+    boxing's spins): the filled root stays on that branch, not 180 degrees away on restore_heading's."""
+    from posehmm.data.heading import euler_asf_to_matrix
+
+    model, pipeline, take = walk
+    x = take.channels.copy()
+    ix, iy, iz = (take.channel_names.index(f"root_r{a}") for a in "xyz")
+    x[:, ix], x[:, iy], x[:, iz] = x[:, ix] + 180.0, 180.0 - x[:, iy], x[:, iz] + 180.0
+    assert np.allclose(euler_asf_to_matrix(x[:, ix], x[:, iy], x[:, iz]),
+                       euler_asf_to_matrix(*(take.channels[:, i] for i in (ix, iy, iz))), atol=1e-9)
+    other = take.with_channels(x)
+    miss = missing_mask(other, [Gap("torso", 1.0, 1.3)])
+    out = fill(other, miss, model=model, pipeline=pipeline).motion.channels
+    rows = slice(120, 156)
+    for i in (ix, iy, iz):
+        assert np.abs(out[rows, i] - x[rows, i]).max() < 20.0
 
 
 def test_blend_keeps_the_spline_for_short_gaps(walk):

@@ -411,6 +411,9 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
             out = restore_heading(out, names, head)
         full = np.empty_like(x)
         full[:, order] = out
+        if head is not None:
+            full = _root_branch(full, np.asarray(motion.channels, np.float64), miss,
+                                [motion.channel_names.index(n) for n in ROOT_CHANNELS[3:]])
         if blend > 0:
             full = _blend(full, pre_motion, miss, blend * motion.frame_rate)
         full = _turns(np.where(miss, full, np.asarray(motion.channels, np.float64)),
@@ -468,6 +471,33 @@ def _upsample(z, oz, rows, om, zmodel):
             w = (t_all[a:b] - (a - 1)) / (b - a + 1)
             zf[a:b, d] = u[a:b] + (1 - w) * ea + w * eb
     return zf
+
+
+def _root_branch(out: np.ndarray, original: np.ndarray, miss: np.ndarray, idx: list[int]) -> np.ndarray:
+    """The ASF root rotations ``idx`` = ``(rx, ry, rz)`` of the missing frames on the Euler branch that
+    continues the take: put back by :func:`~posehmm.data.heading.restore_heading` they come with ``ry`` in
+    [-90, 90], while a take may hold the equal rotation ``(rx + 180, 180 - ry, rz + 180)`` (a turn past
+    ``|ry| = 90``: boxing's 13_17). Frame by frame from the observed frame before each run (after it, for a
+    run at the start), each takes whichever of the two triples, moved by whole turns, is nearer the last."""
+    out = out.copy()
+    t_len = out.shape[0]
+    rows = miss[:, idx].any(axis=1)
+    for a, b in gap_runs(rows):
+        ref = a - 1 if a > 0 else b if b < t_len else None
+        if ref is None:
+            continue
+        prev = original[ref, idx].copy()
+        for t in (range(a, b) if ref < a else range(b - 1, a - 1, -1)):
+            r = out[t, idx]
+            best = None
+            for c in (r, np.array([r[0] + 180.0, 180.0 - r[1], r[2] + 180.0])):
+                c = c + 360.0 * np.round((prev - c) / 360.0)
+                if best is None or np.abs(c - prev).sum() < np.abs(best - prev).sum():
+                    best = c
+            cols = [i for i, k in zip(idx, miss[t, idx]) if k]
+            out[t, cols] = best[[j for j, k in enumerate(miss[t, idx]) if k]]
+            prev = best
+    return out
 
 
 def _blend(full: np.ndarray, spline: np.ndarray, miss: np.ndarray, max_frames: float) -> np.ndarray:

@@ -139,6 +139,7 @@ def _write(path: Path, filled, original, fmt: str) -> None:
 def _gap_report(motion, res, gap) -> dict:
     import numpy as np
 
+    from ..data.stages import euler_mask
     from ..fill import gap_channels, gap_frames
 
     rows = gap_frames(gap, motion.num_frames, motion.frame_rate, motion.source)
@@ -146,7 +147,8 @@ def _gap_report(motion, res, gap) -> dict:
     x = np.asarray(res.motion.channels, np.float64)
     item = {"gap": str(gap), "part": gap.part, "start": gap.start, "end": gap.end,
             "first_frame": rows.start, "last_frame": rows.stop - 1, "frames": rows.stop - rows.start,
-            "channels": [motion.channel_names[c] for c in cols], "seam_velocity_ratio": seam_ratio(x, rows, cols)}
+            "channels": [motion.channel_names[c] for c in cols],
+            "seam_velocity_ratio": seam_ratio(x, rows, cols, euler_mask(motion.channel_names))}
     if res.std is not None:
         s = res.std[rows][:, cols]
         item["posterior_std"] = np.round(s, 6).tolist()
@@ -154,21 +156,28 @@ def _gap_report(motion, res, gap) -> dict:
     return item
 
 
-def seam_ratio(x, rows: slice, cols) -> float | None:
+def seam_ratio(x, rows: slice, cols, euler=None) -> float | None:
     """``||x[s] - x[s-1]|| / mean_i ||x[s-i] - x[s-i-1]||`` (``i`` = 1..3, the observed velocities before the
     gap), and the same at its end; the larger of the two sides that exist, over the gap's channels ``cols``
-    (None when neither side has three observed frames of context)."""
+    (None when neither side has three observed frames of context). ``euler`` ``(C,)`` bool: those channels'
+    differences are taken modulo 360 degrees (a take may wrap its angles)."""
     import numpy as np
 
     x = np.asarray(x)[:, cols]
+    wrap = np.zeros(x.shape[1], bool) if euler is None else np.asarray(euler, bool)[cols]
+
+    def step(t):                        # x[t] - x[t - 1]
+        d = x[t] - x[t - 1]
+        return np.where(wrap, (d + 180.0) % 360.0 - 180.0, d)
+
     out = []
     a, b = rows.start, rows.stop
     if a >= 4:
-        near = np.mean([np.linalg.norm(x[a - i] - x[a - i - 1]) for i in range(1, 4)])
-        out.append(np.linalg.norm(x[a] - x[a - 1]) / max(near, 1e-12))
+        near = np.mean([np.linalg.norm(step(a - i)) for i in range(1, 4)])
+        out.append(np.linalg.norm(step(a)) / max(near, 1e-12))
     if b + 3 < x.shape[0]:
-        near = np.mean([np.linalg.norm(x[b + i + 1] - x[b + i]) for i in range(3)])
-        out.append(np.linalg.norm(x[b] - x[b - 1]) / max(near, 1e-12))
+        near = np.mean([np.linalg.norm(step(b + i + 1)) for i in range(3)])
+        out.append(np.linalg.norm(step(b)) / max(near, 1e-12))
     return float(max(out)) if out else None
 
 
