@@ -12,8 +12,8 @@ channels (120 fps):
   ``all`` (every channel: in-betweening);
 * gaps of 0.5 s at the start and at the end of each take (single parts).
 
-Scores over the gap's frames and channels: RMSE of the joint angles in degrees (differences wrapped to
-±180), L2P (mean Euclidean distance of the part's joints in cm, by forward kinematics of the file's
+Scores over the gap's frames and channels: RMSE of the joint angles in degrees (the gap's Euler channels,
+root translations left out; differences wrapped to ±180), L2P (mean Euclidean distance of the part's joints in cm, by forward kinematics of the file's
 skeleton, root included), PCC (mean over channels that vary over the gap; "–" where a fill is constant, as interpolation holding an
 end value) and the seam-velocity ratio (``posehmm.cli.fill.seam_ratio``: the one-frame velocity at the
 seam over the mean of the three observed before it, the larger of the two seams; the truth's own, about
@@ -45,9 +45,11 @@ def gap_starts(duration: float, length: float) -> list[float]:
     return starts
 
 
-def scores(true, filled, miss_rows: slice, cols, skeleton, truth_pos, fill_pos, joints):
+def scores(true, filled, miss_rows: slice, cols, skeleton, truth_pos, fill_pos, joints, euler):
+    """``(RMSE of the gap's joint angles (its Euler channels; degrees, wrapped), L2P (cm), PCC)``."""
     x, y = true[miss_rows][:, cols], filled[miss_rows][:, cols]
-    d = (y - x + 180.0) % 360.0 - 180.0
+    angles = np.asarray(euler, bool)[cols]
+    d = ((y - x + 180.0) % 360.0 - 180.0)[:, angles]
     rmse = float(np.sqrt(np.mean(d ** 2)))
     cm = 2.54 / skeleton.length_unit
     l2p = float(np.mean(np.linalg.norm(fill_pos[miss_rows][:, joints] - truth_pos[miss_rows][:, joints], axis=-1))) * cm
@@ -73,6 +75,7 @@ def main() -> None:
     from posehmm.cli.fill import seam_ratio
     from posehmm.data.stages import euler_mask
     from posehmm.datasets import resolve_root
+    from posehmm.errors import InvalidValueError
     from posehmm.fill import Gap, fill, gap_channels, gap_frames, missing_mask
     from posehmm.models import HHMM, GaussianHMM
     from posehmm.registry import RECOMMENDED, RECOMMENDED_HMM
@@ -106,7 +109,7 @@ def main() -> None:
                             gap = Gap(part, start, min(start + length, take.duration))
                             try:
                                 cols = gap_channels(take.channel_names, part)
-                            except Exception:  # noqa: BLE001 - a part this skeleton lacks
+                            except InvalidValueError:        # a part this skeleton lacks
                                 continue
                             miss = missing_mask(take, [gap])
                             rows_ = gap_frames(gap, take.num_frames, take.frame_rate)
@@ -123,7 +126,7 @@ def main() -> None:
                                                blend=args.blend)
                                 out = res.motion.channels
                                 pos = np.asarray(sk.forward_kinematics(res.motion), np.float64)
-                                r, l2p, pcc = scores(take.channels, out, rows_, cols, sk, truth_pos, pos, joints)
+                                r, l2p, pcc = scores(take.channels, out, rows_, cols, sk, truth_pos, pos, joints, euler)
                                 rows.add(name, f"{group} rmse", r)
                                 rows.add(name, f"{group} l2p", l2p)
                                 rows.add(name, f"{group} pcc", pcc)

@@ -38,6 +38,8 @@ def test_gap_frames_touch_the_ends_and_refuse_outside():
         gap_frames(Gap("all", 1.0, 2.0), 120, 120.0, "take.amc")
     with pytest.raises(InvalidValueError, match="take.amc: gap all:0.5:1.5 ends after the take"):
         gap_frames(Gap("all", 0.5, 1.5), 120, 120.0, "take.amc")
+    with pytest.raises(InvalidValueError, match="starts after the last frame"):
+        gap_frames(Gap("all", 0.996, 1.0), 120, 120.0)                     # between the last frame and the end
 
 
 def test_gap_channels_parts_joints_all_and_unknown():
@@ -209,6 +211,31 @@ def test_blend_keeps_the_spline_for_short_gaps(walk):
     assert np.array_equal(blended[long], plain[long]) and not np.allclose(plain[long], spline[long])
 
 
+def test_unmarked_nan_is_missing_and_a_gap_between_model_frames_has_zero_std(walk):
+    model, pipeline, take = walk
+    x = take.channels.copy()
+    c = take.channel_names.index("lhumerus_rx")
+    x[201:203, c] = np.nan                                   # frames 201-202: between model frames 200 and 204
+    nan_take = take.with_channels(x)
+    for method in ("linear", "spline", "model"):
+        res = fill(nan_take, np.zeros(x.shape, bool), method=method, model=model, pipeline=pipeline)
+        assert np.isfinite(res.motion.channels).all() and res.missing[201:203, c].all()
+    assert res.std is not None and (res.std == 0).all()
+    assert np.array_equal(res.motion.channels[~res.missing], x[~res.missing])
+
+
+def test_short_takes_and_bad_draws(walk):
+    model, pipeline, take = walk
+    tiny = take.with_channels(take.channels[:6])                # 6 frames at 120 fps: two model frames
+    res = fill(tiny, missing_mask(tiny, [Gap("left_leg", 0.0, 0.02)]), model=model, pipeline=pipeline)
+    assert np.isfinite(res.motion.channels).all()
+    with pytest.raises(InvalidValueError, match="draws must be a whole number"):
+        fill(take, missing_mask(take, [Gap("head", 0, 1)]), model=model, pipeline=pipeline, draws=-1)
+    rad = take.with_channels(take.channels, meta={**take.meta, "angle_unit": "rad"})
+    with pytest.raises(InvalidValueError, match="angles in degrees"):
+        fill(rad, missing_mask(rad, [Gap("head", 0, 1)]), method="linear")
+
+
 def test_model_fill_refuses_bad_input(walk):
     model, pipeline, take = walk
     fewer = Motion(take.channels[:, 1:], take.channel_names[1:], take.frame_rate)
@@ -284,6 +311,8 @@ def test_cli_fill_by_interpolation_needs_no_model(files, capsys, tmp_path):
     (["--gap", "all:0:4"], "every frame is missing"),
     (["--gap", "head:1:2", "--method", "spline", "--draws", "2"], "--draws needs --method model"),
     (["--gap", "head:1:2", "--no-model"], "--method model needs --model"),
+    (["--method", "linear"], "nothing is missing"),
+    (["--gap", "all:3.999:4"], "starts after the last frame"),
 ])
 def test_cli_fill_errors_are_one_line(files, capsys, tmp_path, args, words):
     model = [] if "--no-model" in args or "--method" in args else ["--model", str(files / "walk.npz")]

@@ -65,7 +65,7 @@ DEFAULT_BLEND = 0.0
 class Gap:
     """Entries of a take to treat as missing: the channels of ``part`` (a body part, a joint or ``"all"``)
     from ``start`` to ``end`` seconds (file time, frame ``i`` at ``i / frame_rate``: frames with
-    ``start <= i / rate < end``)."""
+    ``start <= i / rate < end``, and at least the first frame at or after ``start``)."""
 
     part: str
     start: float
@@ -139,6 +139,9 @@ def gap_frames(gap: Gap, num_frames: int, frame_rate: float, source: str | None 
                                 f"{frame_rate:g} fps)")
     first = int(math.ceil(gap.start * frame_rate - 1e-9))
     last = int(math.ceil(gap.end * frame_rate - 1e-9))
+    if first >= num_frames:
+        raise InvalidValueError(f"{where}gap {gap} starts after the last frame ({(num_frames - 1) / frame_rate:.6g} s, "
+                                f"{num_frames} frames at {frame_rate:g} fps)")
     first, last = max(0, first), min(num_frames, max(last, first + 1))
     return slice(first, last)
 
@@ -285,11 +288,18 @@ def fill(motion: Motion, missing, *, method: str = "model", model=None, pipeline
         key: PRNG key or int seed of the draws.
         blend: gaps of at most this many seconds keep the spline (default :data:`DEFAULT_BLEND`).
         gaps: the gaps (when ``missing`` is None).
-        std: also compute the posterior standard deviation (``model``; False saves its solve).
+        std: return the posterior standard deviation (``model``; False: ``FillResult.std`` is None).
     """
     if method not in METHODS:
         raise InvalidValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     miss = missing_mask(motion, gaps or ()) if missing is None else np.asarray(missing, bool)
+    if miss.shape == motion.channels.shape:
+        miss = miss | np.isnan(np.asarray(motion.channels, np.float64))       # NaN is missing, marked or not
+    if isinstance(draws, bool) or int(draws) != draws or draws < 0:
+        raise InvalidValueError(f"draws must be a whole number >= 0, got {draws!r}")
+    if motion.meta.get("angle_unit", "deg") != "deg":
+        raise InvalidValueError(f"{motion.source or 'motion'}: fill works on angles in degrees; this take's are in "
+                                f"{motion.meta.get('angle_unit')}")
     _check_fillable(motion, miss)
     euler = euler_mask(motion.channel_names)
     x = np.asarray(motion.channels, np.float64)
@@ -391,8 +401,10 @@ def _model_fill(motion: Motion, miss: np.ndarray, model, pipeline, num_draws: in
         rec = np.asarray(rec, np.float64)
         std_m = None if std_m is None else np.asarray(std_m, np.float64)
         draws_m = [np.asarray(d, np.float64) for d in draws_m]
-    else:
+    else:                   # every missing entry lies between model frames: the ramp alone fills them
         rec = zm
+        if want_std and callable(getattr(model, "reconstruct_std", None)):
+            std_m = np.zeros_like(zm)
         if num_draws:
             draws_m = [zm] * num_draws
 

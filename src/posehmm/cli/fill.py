@@ -104,6 +104,9 @@ def run(args) -> int:
         from ..fill import fill, missing_mask
 
         miss = missing_mask(motion, gaps)
+        if not miss.any():
+            raise InvalidValueError(f"{src}: nothing is missing (no --gap given and no NaN value in the file); "
+                                    f"give --gap PART:START:END")
         stages.step("fill")
         res = fill(motion, miss, method=args.method, model=model, pipeline=pipeline, draws=args.draws,
                    key=args.seed, blend=args.blend)
