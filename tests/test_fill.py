@@ -409,3 +409,20 @@ def test_cli_fill_nan_values_plot_and_view(files, walk, capsys, tmp_path):
     assert (tmp_path / "o.png").stat().st_size > 1000 and (tmp_path / "o.html").stat().st_size > 1000
     rc, _, err = run(capsys, "evaluate", "likelihood", "--model", files / "walk.npz", tmp_path / "01_09.amc")
     assert rc == 2 and "expected" in one_error_line(err)          # every other command still refuses NaN
+
+
+def test_frame_wise_models_draw_around_the_posterior_mean(small):
+    """deltas=0: reconstruct_posterior is the three calls; the draws are mean + std * white noise."""
+    from posehmm.models import HHMM
+
+    seqs, _ = small
+    m = HHMM(3).fit(seqs)
+    x = seqs[2]
+    obs = np.ones_like(x, bool)
+    obs[20:40, 2] = False
+    mean, std, draws = m.reconstruct_posterior(x, obs, num_draws=300, key=1)
+    assert np.allclose(mean, m.reconstruct(x, obs)) and np.allclose(std, m.reconstruct_std(x, obs))
+    d = np.stack(draws)
+    assert np.array_equal(d[:, obs], np.broadcast_to(x[obs], d[:, obs].shape))
+    assert np.abs(d.mean(0) - mean).max() < 4 * std.max() / np.sqrt(300)
+    assert np.abs(d.std(0)[~obs] / std[~obs] - 1).max() < 0.25

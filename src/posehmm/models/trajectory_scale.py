@@ -159,9 +159,10 @@ class TrajectoryCalibration:
                                       scale=self._scale() if self.config.deltas else None)
 
     def reconstruct_posterior(self, x, observed, *, num_draws: int = 0, key=0, adapt: bool = True):
-        """``(mean, std, draws)`` of one ``(T, D)`` sequence's missing entries under one adaptation:
-        :meth:`reconstruct`, :meth:`reconstruct_std` and ``num_draws`` of :meth:`reconstruct_draws` (a list),
-        computed together (with deltas one program: one set of state posteriors and one factorisation)."""
+        """``(mean, std, draws)`` of one ``(T, D)`` sequence's missing entries: :meth:`reconstruct`,
+        :meth:`reconstruct_std` and ``num_draws`` of :meth:`reconstruct_draws` (a list). With deltas they come
+        from one adaptation and one program (one set of state posteriors, one factorisation); frame-wise
+        (``deltas=0``) from the three calls."""
         from .batch import require_mask, restore
 
         require_mask(observed)
