@@ -312,6 +312,7 @@ def test_cli_fill_by_interpolation_needs_no_model(files, capsys, tmp_path):
     (["--gap", "head:1:2", "--method", "spline", "--draws", "2"], "--draws needs --method model"),
     (["--gap", "head:1:2", "--no-model"], "--method model needs --model"),
     (["--method", "linear"], "nothing is missing"),
+    (["--gap", "head:1:2", "--method", "linear", "--blend", "0.1"], "--blend blends the model"),
     (["--gap", "all:3.999:4"], "starts after the last frame"),
 ])
 def test_cli_fill_errors_are_one_line(files, capsys, tmp_path, args, words):

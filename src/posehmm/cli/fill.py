@@ -41,8 +41,10 @@ def register(sub) -> None:
                    help=f"also write K (up to {MAX_DRAWS}) posterior draws of the filled spans, as OUT with .drawN "
                         "before the extension (hmm, hhmm-m, hhmm-a)")
     p.add_argument("--seed", type=seed_type, default=0, help="random seed of the draws (default 0)")
-    p.add_argument("--plot", metavar="FIG", help="also draw the filled channels of each gap, the gap shaded and "
-                                                "(with a model) the ±2 std posterior band (.png/.pdf/.svg)")
+    p.add_argument("--plot", metavar="FIG", help="also draw the filled channels of the first four gaps (the six that "
+                                                "vary most in each; without --gap, the first four runs of NaN), the "
+                                                "gap shaded and (with a model) the ±2 std posterior band "
+                                                "(.png/.pdf/.svg)")
     p.add_argument("--view", metavar="PAGE.html", help="also write an HTML viewer of the repaired take, the "
                                                       "filled joints in orange over the input in grey")
     add_json(p, "per-gap figures (frames, channels, seam velocity; with a model the per-frame posterior standard "
@@ -67,6 +69,8 @@ def run(args) -> int:
         raise InvalidValueError("--method model needs --model MODEL.npz (or choose --method linear or spline)")
     if args.method != "model" and args.draws:
         raise InvalidValueError(f"--draws needs --method model (--method {args.method} has no posterior)")
+    if args.method != "model" and args.blend is not None:
+        raise InvalidValueError("--blend blends the model with the spline; it needs --method model")
     if args.blend is not None and not (0 <= args.blend <= 1e6):
         raise InvalidValueError(f"--blend must be 0 to 1e6 seconds, got {args.blend}")
     if len(args.gap) > MAX_GAPS:
