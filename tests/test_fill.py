@@ -427,3 +427,27 @@ def test_frame_wise_models_draw_around_the_posterior_mean(small):
     assert np.array_equal(d[:, obs], np.broadcast_to(x[obs], d[:, obs].shape))
     assert np.abs(d.mean(0) - mean).max() < 4 * std.max() / np.sqrt(300)
     assert np.abs(d.std(0)[~obs] / std[~obs] - 1).max() < 0.25
+
+
+@pytest.mark.slow
+def test_the_command_keeps_compiled_programs_unless_told_not_to(files, tmp_path):
+    """``posehmm`` turns on JAX's persistent compilation cache in $XDG_CACHE_HOME/posehmm/jax (a real process,
+    without the tests' own cache), and POSEHMM_NO_COMPILATION_CACHE=1 leaves it off."""
+    import os
+    import subprocess
+
+    from cli_helpers import CLI
+
+    for off in (False, True):
+        cache = tmp_path / ("off" if off else "on")
+        env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT") and k != "JAX_COMPILATION_CACHE_DIR"}
+        env["XDG_CACHE_HOME"] = str(cache)
+        if off:
+            env["POSEHMM_NO_COMPILATION_CACHE"] = "1"
+        out = tmp_path / f"o{int(off)}.amc"
+        r = subprocess.run([*CLI, "fill", str(files / "01_08.amc"), "--model", str(files / "walk.npz"), "--gap",
+                            "head:1:1.5", "--out", str(out), "--quiet"], env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        entries = list((cache / "posehmm" / "jax").glob("*")) if (cache / "posehmm" / "jax").exists() else []
+        assert (len(entries) == 0) if off else (len(entries) > 5), (off, len(entries))

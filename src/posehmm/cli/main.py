@@ -158,14 +158,15 @@ def _run(argv) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from ..runtime import enable_x64, tune_malloc
+    from ..runtime import enable_x64, tune_malloc, use_compilation_cache
 
     tune_malloc()
     global _RESULT
     from .._files import transaction
 
     try:
-        if getattr(args, "x64", False):    # commands that compute run in float64
+        if getattr(args, "x64", False):    # commands that compute run in float64, their programs cached
+            use_compilation_cache()
             enable_x64()
         with transaction() as outputs:
             rc = int(args.func(args) or 0)
