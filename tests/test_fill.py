@@ -4,6 +4,7 @@ against the model's own imputation, observed entries exact, bad input as one err
 from __future__ import annotations
 
 import json
+import os
 
 import jax
 import numpy as np
@@ -430,24 +431,31 @@ def test_frame_wise_models_draw_around_the_posterior_mean(small):
 
 
 @pytest.mark.slow
-def test_the_command_keeps_compiled_programs_unless_told_not_to(files, tmp_path):
+def test_the_command_keeps_compiled_programs(files, tmp_path):
     """``posehmm`` turns on JAX's persistent compilation cache in $XDG_CACHE_HOME/posehmm/jax (a real process,
-    without the tests' own cache), and POSEHMM_NO_COMPILATION_CACHE=1 leaves it off."""
+    without the tests' own cache)."""
     import os
     import subprocess
 
     from cli_helpers import CLI
 
-    for off in (False, True):
-        cache = tmp_path / ("off" if off else "on")
-        env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT") and k != "JAX_COMPILATION_CACHE_DIR"}
-        env["XDG_CACHE_HOME"] = str(cache)
-        if off:
-            env["POSEHMM_NO_COMPILATION_CACHE"] = "1"
-        out = tmp_path / f"o{int(off)}.amc"
-        r = subprocess.run([*CLI, "fill", str(files / "01_08.amc"), "--model", str(files / "walk.npz"), "--gap",
-                            "head:1:1.5", "--out", str(out), "--quiet"], env=env, capture_output=True, text=True,
-                           timeout=300)
-        assert r.returncode == 0, r.stderr
-        entries = list((cache / "posehmm" / "jax").glob("*")) if (cache / "posehmm" / "jax").exists() else []
-        assert (len(entries) == 0) if off else (len(entries) > 5), (off, len(entries))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT") and k != "JAX_COMPILATION_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    r = subprocess.run([*CLI, "fill", str(files / "01_08.amc"), "--model", str(files / "walk.npz"), "--gap",
+                        "head:1:1.5", "--out", str(tmp_path / "o.amc"), "--quiet"], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert len(list((tmp_path / "cache" / "posehmm" / "jax").glob("*"))) > 5
+
+
+def test_compilation_cache_respects_the_users_choice(monkeypatch, tmp_path):
+    from posehmm import runtime
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/somewhere/else")
+    assert runtime.use_compilation_cache() == "/somewhere/else"              # the user's folder stands
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+    monkeypatch.setenv("POSEHMM_NO_COMPILATION_CACHE", "1")
+    assert runtime.use_compilation_cache() is None and "JAX_COMPILATION_CACHE_DIR" not in os.environ
+    assert not (tmp_path / "posehmm").exists()
+    assert runtime.compilation_cache_dir() == tmp_path / "posehmm" / "jax"
