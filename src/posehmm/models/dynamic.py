@@ -403,23 +403,6 @@ def impute_std(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, o
 
 
 @partial(jax.jit, static_argnames=("order", "num_draws"))
-def _trajectory_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, scale, *, order: int,
-                      num_draws: int):
-    gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
-    chol, z = _posterior_factor(gamma, mu, log_sigma, x, observed, lengths, order)     # (T, B + 1, N, D), (T, N, D)
-    nb = tr.bandwidth(windows_of(order))
-    hidden, _ = _conditioning(x, observed, lengths, nb)
-    hidden = jnp.transpose(hidden[:, nb: hidden.shape[1] - nb], (1, 0, 2))            # (T, N, D)
-    mean = tr.solve_upper(chol, z)
-
-    def one(k):        # L^{-T} eps ~ N(0, A_hh^{-1}); the fixed rows are identity rows, so they stay at 0
-        eps = jax.random.normal(k, z.shape, z.dtype) * hidden
-        return mean + jnp.sqrt(scale) * tr.solve_upper(chol, eps)
-
-    return jnp.transpose(jax.vmap(one)(jax.random.split(key, num_draws)), (0, 2, 1, 3))   # (S, N, T, D)
-
-
-@partial(jax.jit, static_argnames=("order", "num_draws"))
 def _trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, scale, *, order: int,
                           num_draws: int):
     gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
@@ -430,7 +413,7 @@ def _trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observe
     mean = tr.solve_upper(chol, z)
     std = jnp.where(hidden > 0, jnp.sqrt(scale * tr.inverse_diagonal(chol)), 0.0)
 
-    def one(k):
+    def one(k):        # L^{-T} eps ~ N(0, A_hh^{-1}); the fixed rows are identity rows, so they stay at 0
         eps = jax.random.normal(k, z.shape, z.dtype) * hidden
         return mean + jnp.sqrt(scale) * tr.solve_upper(chol, eps)
 
@@ -471,10 +454,8 @@ def imputation_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, le
         eps = np.stack([np.asarray(jax.random.normal(k, mean.shape, mean.dtype))
                         for k in jax.random.split(key, num_draws)])
         return mean[None] + std[None] * eps
-    d = x.shape[-1]
-    scale = jnp.ones(d, x.dtype) if scale is None else jnp.asarray(scale, x.dtype)
-    return np.asarray(_trajectory_draws(key, initial_probs, log_sigma, a, mu, x, mask, observed, jnp.asarray(lengths),
-                                        scale, order=order, num_draws=num_draws))
+    return trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order=order,
+                                num_draws=num_draws, scale=scale)[2]
 
 
 def restored_draws(key, b, theta, off, xs, obs, single: bool, initial_probs, log_sigma, *, order, num_draws: int,
