@@ -23,7 +23,7 @@ from posehmm import registry
 SRC = Path(posehmm.__file__).parent
 
 LAYERS = [
-    {"__init__", "_version", "errors", "_validate", "_files", "_npz", "_progress", "_random", "_deprecation", "runtime",
+    {"__init__", "_version", "errors", "_validate", "_files", "_npz", "_progress", "_random", "_deprecation", "_jit", "runtime",
      "configs", "registry"},
     {"params", "transform"},
     {"hmm", "gradients"},
@@ -246,7 +246,8 @@ def test_every_kind_declares_its_size_dtype_and_bounded_configs():
 @pytest.mark.slow
 def test_the_states_walk_from_fit_to_the_forward_recursion_is_short(tmp_path):
     """``posehmm fit --method hhmm-m``: at most 8 Python calls from ``run_fit`` to the forward
-    recursion (``jit``, ``vmap`` and the batch-rule wrappers of ``hmm.kernels`` not counted)."""
+    recursion (``jit``, ``vmap``, the library's ``_jit.Jit`` and the batch-rule wrappers of
+    ``hmm.kernels`` not counted)."""
     import sys
     import traceback
 
@@ -255,10 +256,13 @@ def test_the_states_walk_from_fit_to_the_forward_recursion_is_short(tmp_path):
     wrappers = {"kernel", "_rule"}                          # kernels.vmap_specialised: custom_jvp / custom_vmap
     chains = []
 
+    def counted(f) -> bool:
+        return "/posehmm/" in f.filename and not f.filename.endswith("/posehmm/_jit.py")
+
     def prof(frame, event, arg):
         if event == "call" and frame.f_code.co_name in ("_forward_scan_t", "_forward_plain") \
                 and "posehmm" in frame.f_code.co_filename:
-            chains.append([f for f in traceback.extract_stack(frame) if "/posehmm/" in f.filename])
+            chains.append([f for f in traceback.extract_stack(frame) if counted(f)])
 
     sys.setprofile(prof)
     try:

@@ -9,7 +9,6 @@ Every baseline stores its state as a dict of NumPy arrays plus a JSON-able confi
 from __future__ import annotations
 
 import contextlib
-import functools
 import time
 from typing import Any, ClassVar
 
@@ -18,6 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import registry
+from .._jit import accepted_options
+from .._jit import jit as _jit
 from .._random import as_key, host_rng
 from .._validate import check_missing
 from .._validate import check_sample_args as check_sample_args
@@ -77,56 +78,18 @@ TSBN training step 27 ms (31 with YNNPACK), an ERD step 26 ms (27), the GPDM obj
 gradient at N = 600 the same within noise (100-150 ms)."""
 
 
-@functools.cache
 def xla_options() -> dict:
     """The entries of :data:`_FIXED_ORDER_XLA` that this jaxlib accepts (probed once, by compiling a
     one-op program; older jaxlibs lack the flags, and their programs have no such fusions)."""
-    accepted = {}
-    for name, value in _FIXED_ORDER_XLA.items():
-        try:
-            jax.jit(lambda x: x + 1, compiler_options={name: value}).lower(np.float32(0)).compile()
-        except Exception:  # noqa: BLE001 - unknown option, or a jax without compiler_options
-            continue
-        accepted[name] = value
-    return accepted
-
-
-class _Jit:
-    """A function compiled by ``jax.jit`` (or ``eqx.filter_jit``) with :func:`xla_options`, built at
-    its first call (the probe compiles, so not at import)."""
-
-    def __init__(self, fun, jit_kwargs: dict, filter_jit: bool):
-        functools.update_wrapper(self, fun)
-        self._fun, self._kwargs, self._filter, self._jitted = fun, jit_kwargs, filter_jit, None
-
-    def _compiled(self):
-        if self._jitted is None:
-            opts = xla_options()
-            kwargs = {**self._kwargs, **({"compiler_options": opts} if opts else {})}
-            if self._filter:
-                import equinox as eqx
-
-                self._jitted = eqx.filter_jit(self._fun, **kwargs)
-            else:
-                self._jitted = jax.jit(self._fun, **kwargs)
-        return self._jitted
-
-    def __call__(self, *args, **kwargs):
-        return self._compiled()(*args, **kwargs)
-
-    def __getattr__(self, name):            # lower, eval_shape, _cache_size, ... of the jitted function
-        if name.startswith("__") or name in ("_fun", "_kwargs", "_filter", "_jitted"):
-            raise AttributeError(name)
-        return getattr(self._compiled(), name)
+    return accepted_options(_FIXED_ORDER_XLA)
 
 
 def jit(fun=None, *, filter: bool = False, **jit_kwargs):
     """``jax.jit`` (``filter=True``: ``eqx.filter_jit``) for baseline programs: compiled with
     :func:`xla_options`, so that their sums run in an order that does not depend on the number of
-    cores. Use as ``@jit`` or ``@jit(static_argnames=...)``."""
-    if fun is None:
-        return functools.partial(jit, filter=filter, **jit_kwargs)
-    return _Jit(fun, jit_kwargs, filter)
+    cores (:func:`posehmm._jit.jit` with these options instead of the HMM family's). Use as ``@jit``
+    or ``@jit(static_argnames=...)``."""
+    return _jit(fun, options=_FIXED_ORDER_XLA, filter=filter, **jit_kwargs)
 
 
 def float_dtype(x) -> np.dtype:

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from . import kernels
 from .kernels import vmap_in_blocks, vmap_specialised
 from ..params import HMMParams
+from .._jit import jit
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -122,7 +123,7 @@ def _emission_log_likelihoods(params: HMMParams, x, observed):
     return _emission_vmappable(params.means, params.log_sigma, jnp.asarray(x, dtype), observed)
 
 
-_emission_ll_jit = jax.jit(_emission_log_likelihoods)
+_emission_ll_jit = jit(_emission_log_likelihoods)
 
 
 def emission_log_likelihoods(params: HMMParams, x, observed=None) -> jax.Array:

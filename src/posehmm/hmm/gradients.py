@@ -35,6 +35,7 @@ from .emissions import batch_moments, centre_point, emission_log_likelihoods, se
 from .inference import log_likelihood
 from .kernels import as_mask, batch_smoother_summed, lik_ratios, smoother_kernel
 from ..params import HMMParams
+from .._jit import jit
 
 __all__ = ["METHODS", "loglik_grad", "batch_loglik_grad", "softmax_logit_grad", "logit_grads"]
 
@@ -163,9 +164,9 @@ def _grad_autodiff(params: HMMParams, x, mask, observed):
 
 
 _KERNELS = {
-    "fisher": jax.jit(_grad_fisher),
-    "forward": jax.jit(_grad_forward),
-    "autodiff": jax.jit(_grad_autodiff),
+    "fisher": jit(_grad_fisher),
+    "forward": jit(_grad_forward),
+    "autodiff": jit(_grad_autodiff),
 }
 
 
@@ -245,7 +246,7 @@ def batch_loglik_grad(params: HMMParams, x, mask=None, method: str = "fisher") -
     return grads
 
 
-@partial(jax.jit, static_argnames="method")
+@partial(jit, static_argnames="method")
 def _batch_grad_checked(params, x, mask, method):
     mask = jnp.asarray(mask, bool)
     finite = jnp.all(jnp.isfinite(x), axis=(1, 2))

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from .emissions import emission_log_likelihoods
 from .kernels import as_mask, forward_kernel, smoother_kernel
 from ..params import HMMParams
+from .._jit import jit
 
 
 class Filtered(NamedTuple):
@@ -87,9 +88,9 @@ def _posteriors(params: HMMParams, x, mask, observed) -> Posterior:
 
 # Module-level jits: repeated calls with the same shapes compile nothing new. Under a caller's own
 # jit, vmap or grad the checks below are skipped and these are traced into the caller's program.
-_forward_filter_jit = jax.jit(_forward_filter)
-_log_likelihood_jit = jax.jit(_log_likelihood)
-_posteriors_jit = jax.jit(_posteriors)
+_forward_filter_jit = jit(_forward_filter)
+_log_likelihood_jit = jit(_log_likelihood)
+_posteriors_jit = jit(_posteriors)
 
 
 def forward_filter(params: HMMParams, x, mask=None, observed=None, initial_predicted=None) -> Filtered:

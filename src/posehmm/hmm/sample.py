@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ..params import HMMParams
+from .._jit import jit
 
 
 def inverse_cdf_table(probs):
@@ -30,7 +31,7 @@ def inverse_cdf_draw(table, u):
     return jnp.minimum(jnp.sum(cdf <= (u * total)[..., None], axis=-1).astype(jnp.int32), last)
 
 
-@partial(jax.jit, static_argnames="num_timesteps")
+@partial(jit, static_argnames="num_timesteps")
 def _sample(key, params: HMMParams, num_timesteps: int):
     # States by inverse CDF on one uniform draw made before the scan: a random-number call inside
     # the loop body costs compile time (0.96 -> 0.75 s per shape, measured) and ~3x the run time.

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 from .emissions import emission_log_likelihoods
 from .kernels import as_mask, viterbi_kernel
 from ..params import HMMParams
+from .._jit import jit
 
 
 def _viterbi(params: HMMParams, x, mask):
@@ -21,7 +22,7 @@ def _viterbi(params: HMMParams, x, mask):
     return jnp.where(m, path, -1).astype(jnp.int32), log_prob
 
 
-_viterbi_jit = jax.jit(_viterbi)
+_viterbi_jit = jit(_viterbi)
 
 
 def viterbi(params: HMMParams, x, mask=None) -> tuple[jax.Array, jax.Array]:

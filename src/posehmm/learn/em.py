@@ -20,6 +20,7 @@ from ..errors import ConvergenceWarning
 from ..hmm.emissions import batch_moments, centre_point, emission_log_likelihoods, sequence_moments
 from ..hmm.kernels import as_mask, batch_smoother_summed, smoother_kernel
 from ..params import HMMParams
+from .._jit import jit
 
 
 class SufficientStats(NamedTuple):
@@ -118,7 +119,7 @@ def _em_step(params: HMMParams, x, mask, centre, min_variance):
     return m_step(total, centre, min_variance, params), total.log_likelihood
 
 
-em_step = jax.jit(_em_step)
+em_step = jit(_em_step)
 """One Baum-Welch iteration on a padded batch: ``(params, x, mask, centre, min_variance) ->
 (new_params, log_likelihood_before_update)``. Jitted once at import: repeated fits with the same
 shapes compile nothing new."""

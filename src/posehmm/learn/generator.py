@@ -47,6 +47,7 @@ from ..hmm import trajectory as tr
 from ..hmm.sample import inverse_cdf_draw, inverse_cdf_table
 from .. import priors
 from ..params import HHMMHyper, HMMParams, SequenceParams
+from .._jit import jit
 
 __all__ = [
     "GeneratorParams",
@@ -298,7 +299,7 @@ def sample_one(key: jax.Array, gen: GeneratorParams, num_timesteps: int, *, delt
     return jax.tree_util.tree_map(lambda a: a[0], out)
 
 
-sample_batch = jax.jit(_sample, static_argnames=("num_sequences", "num_timesteps", "deltas", "noise"))
+sample_batch = jit(_sample, static_argnames=("num_sequences", "num_timesteps", "deltas", "noise"))
 """``sample_batch(key, gen, num_sequences, num_timesteps, *, deltas=0, lengths=None, noise=True) -> GeneratedBatch``:
 independent draws, a fresh :math:`\\theta_n` for every sequence, leading axis ``N``; jitted once at import.
 
@@ -398,7 +399,7 @@ def sample_theta(key: jax.Array, hyper: HHMMHyper, num_sequences: int, tied_mean
     return sample_hhmm(key, hyper, num_sequences, 1, tied_means=tied_means)[0]
 
 
-@partial(jax.jit, static_argnames="num_timesteps")
+@partial(jit, static_argnames="num_timesteps")
 def _sample_paths(key, initial_probs, log_transition, means, log_sigma, *, num_timesteps: int):
     n, t, d = means.shape[0], num_timesteps, means.shape[-1]
     dtype = jnp.result_type(means)

@@ -31,6 +31,7 @@ from ..configs.hmm import TRANSITION_UPDATES
 from ..params import HHMMHyper, HMMParams, SequenceParams, hmm_params
 from ..priors import dirichlet, gaussian, log_prior_terms
 from .em import SufficientStats, e_step
+from .._jit import jit
 
 __all__ = ["MapEMResult", "map_em", "batch_stats", "log_prior", "TRANSITION_UPDATES"]
 
@@ -178,7 +179,7 @@ def _map_em(hyper, theta0, x, mask, observed, centre, tol, num_iters, use_mode, 
     return MapEMResult(theta, stats, stats.log_likelihood, eq18, trace, it, offset)
 
 
-_map_em_jit = jax.jit(_map_em, static_argnames=("trace_len",))
+_map_em_jit = jit(_map_em, static_argnames=("trace_len",))
 
 
 def _trace_len(num_iters: int) -> int:
@@ -237,7 +238,7 @@ def map_em(hyper: HHMMHyper, theta0: SequenceParams, x, mask, observed, centre, 
                        jnp.asarray(bool(adapt_theta)), trace_len=_trace_len(num_iters))
 
 
-@jax.jit
+@jit
 def eq18_objective(hyper: HHMMHyper, theta: SequenceParams, x, mask, centre, tie_means) -> jax.Array:
     """Eq. (18) at ``(theta, hyper)``: :math:`\\sum_n \\log P(X_n\\mid\\theta_n,\\hat\\theta) + \\log P(\\theta\\mid\\hat\\alpha)`."""
     stats = batch_stats(hmm_params(hyper, theta), x, mask, None, centre)

@@ -21,6 +21,7 @@ from ..hmm.batch import check_sequences, prepare_batch, prepare_observed
 from ..hmm.inference import posteriors
 from ..params import HMMParams
 from ..transform import Offset, SequenceTransform
+from .._jit import jit
 
 __all__ = ["Batch", "prepare", "impute", "restore", "as_lists", "require_mask"]
 
@@ -73,7 +74,7 @@ def prepare(sequences, observed, emission_dim: int, dtype, transform: SequenceTr
     return Batch(seqs, x, mask, prepare_observed(obs, seqs, x.shape[1]), lengths, offsets)
 
 
-@jax.jit
+@jit
 def impute(initial_probs, log_sigma, a, mu, x, mask, observed):
     """Posterior-mean imputation :math:`\\hat x_{td} = \\sum_q \\gamma_t(q) \\mu_{qd}` (method.md §5.3) of
     a padded batch, under per-sequence ``a (N, Q, Q)`` and ``mu (N, Q, D)``: ``(N, T, D)``, observed

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..hmm import trajectory as tr
+from .._jit import jit
 
 LOG_2PI = math.log(2.0 * math.pi)
 
@@ -100,7 +101,7 @@ def _features_with_mask(x, observed, lengths, order: int):
     return f.reshape(n, t, k * d), v.reshape(n, t, k * d)
 
 
-_features_with_mask_jit = jax.jit(_features_with_mask, static_argnames="order")
+_features_with_mask_jit = jit(_features_with_mask, static_argnames="order")
 
 
 def features_with_mask(x, observed, lengths, order: int):
@@ -299,13 +300,13 @@ def _posteriors(initial_probs, log_sigma, a, mu, x, mask, observed):
     return jax.vmap(one)(a, mu, x, mask, observed)
 
 
-@partial(jax.jit, static_argnames="order")
+@partial(jit, static_argnames="order")
 def _impute_dense(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int):
     gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
     return _batch_trajectory(gamma, mu, log_sigma, x, observed, lengths, order)
 
 
-@partial(jax.jit, static_argnames="order")
+@partial(jit, static_argnames="order")
 def _impute_selected(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, chans, cols, *, order: int):
     gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
     return _selected_trajectory(gamma, mu, log_sigma, x, observed, lengths, chans, cols, order)
@@ -366,7 +367,7 @@ def impute_trajectory(initial_probs, log_sigma, a, mu, x, mask, observed, length
     return out
 
 
-@partial(jax.jit, static_argnames="order")
+@partial(jit, static_argnames="order")
 def _em_step(initial_probs, log_sigma, a, mu, x, current, mask, observed, lengths, *, order: int):
     """One EM update of the imputation (Tokuda et al. 2000, generation over all state paths): the
     state posteriors of every feature of the completed trajectory ``current (N, T, D)``, then the
@@ -376,7 +377,7 @@ def _em_step(initial_probs, log_sigma, a, mu, x, current, mask, observed, length
     return _batch_trajectory(gamma, mu, log_sigma, jnp.where(observed, x, current), observed, lengths, order)
 
 
-@partial(jax.jit, static_argnames="order")
+@partial(jit, static_argnames="order")
 def impute_std(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, order: int):
     """Posterior standard deviations ``(N, T, D)`` of the imputation of a padded static batch ``x (N, T, D)``
     (model coordinates; 0 at observed entries and padding), under per-sequence ``a (N, Q, Q)`` and
@@ -402,7 +403,7 @@ def impute_std(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, *, o
     return jnp.where(hidden[:, nb: hidden.shape[1] - nb] > 0, jnp.sqrt(var), 0.0)
 
 
-@partial(jax.jit, static_argnames=("order", "num_draws"))
+@partial(jit, static_argnames=("order", "num_draws"))
 def _trajectory_posterior(key, initial_probs, log_sigma, a, mu, x, mask, observed, lengths, scale, *, order: int,
                           num_draws: int):
     gamma = _feature_posteriors(initial_probs, log_sigma, a, mu, x, mask, observed, lengths, order)
@@ -484,7 +485,7 @@ def restore_std(std, batch) -> list[np.ndarray]:
     return [s * np.asarray(off.scale, np.float64) for s, off in zip(out, batch.offsets)]
 
 
-@partial(jax.jit, static_argnames=("order", "num_timesteps"))
+@partial(jit, static_argnames=("order", "num_timesteps"))
 def sample_trajectories(key, states, mu, log_sigma, first, *, order: int, num_timesteps: int):
     """Static trajectories ``(N, T, D)`` along sampled state paths ``states (N, T)`` under per-sequence
     means ``mu (N, Q, K D)``: each the trajectory mean plus a draw from its covariance, sequence

@@ -37,11 +37,12 @@ from .trajectory_scale import (TrajectoryCalibration, fit_trajectory_scale, scal
 from .subject import SubjectLevel
 from .base import FitInfo, MotionModel, Samples, Score, iteration_bar, make_score
 from .batch import as_lists, impute, prepare, require_mask, restore
+from .._jit import jit
 
 __all__ = ["GaussianHMM", "HMMConfig"]
 
 
-@jax.jit
+@jit
 def batch_log_likelihood(params: HMMParams, x, mask, observed) -> jax.Array:
     """``(N,)`` :math:`\\log P(X_n)` of a padded batch under one HMM: the engine's
     :func:`~posehmm.hmm.log_likelihood`, vmapped."""

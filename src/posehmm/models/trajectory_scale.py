@@ -35,6 +35,7 @@ import numpy as np
 
 from ..hmm import trajectory as tr
 from . import dynamic
+from .._jit import jit
 
 __all__ = ["TrajectoryCalibration", "fit_trajectory_scale", "scaled_log_sigma", "training_global_variance", "global_variance_postfilter",
            "SCALE_RANGE", "GV_FACTOR_RANGE", "GV_MAX"]
@@ -47,7 +48,7 @@ GV_MAX = 1e12
 """The largest global variance a model file may hold."""
 
 
-@partial(jax.jit, static_argnames="order")
+@partial(jit, static_argnames="order")
 def _quadratic_forms(initial_probs, transition, means, log_sigma, x, lengths, *, order: int):
     """``(N, D)`` ``r^T A r`` of every channel of every sequence along its Viterbi path, ``x (N, T, D)``
     padded statics, per-sequence ``transition (N, Q, Q)`` and ``means (N, Q, K D)``."""

@@ -26,6 +26,7 @@ from .estimators import generator_gradient, generator_losses
 from .optim import discriminator_optimizer, generator_optimizer, global_norm
 from .state import Batch, State, StepInfo
 from .view import discriminator_view, draw_generated, state_mean_path
+from ..._jit import jit
 
 __all__ = ["init_discriminator", "init", "anchor_and_freeze", "step", "Trainer", "trainer"]
 
@@ -80,7 +81,7 @@ def anchor_and_freeze(grads: GeneratorParams, gen: GeneratorParams, start: Gener
     return GeneratorParams(*out)
 
 
-@partial(jax.jit, static_argnames=("cfg", "steps_per_epoch"))
+@partial(jit, static_argnames=("cfg", "steps_per_epoch"))
 def step(key: jax.Array, state: State, batch: Batch, start: GeneratorParams, *, cfg: AdversarialConfig,
          steps_per_epoch: int) -> tuple[State, StepInfo]:
     """One minibatch step of both players (jitted; ``cfg`` and ``steps_per_epoch`` are static).

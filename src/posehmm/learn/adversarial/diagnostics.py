@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from ..generator import GeneratorParams
 from .view import draw_generated, standardise_batch
+from ..._jit import jit
 
 __all__ = ["epoch_diagnostics", "velocity_log_spectrum"]
 
@@ -37,7 +38,7 @@ def _moments(x, mask):
     return mean, var, vel
 
 
-@partial(jax.jit, static_argnames=("centre", "scale_floor", "deltas"))
+@partial(jit, static_argnames=("centre", "scale_floor", "deltas"))
 def epoch_diagnostics(gen: GeneratorParams, start: GeneratorParams, key, x_real, m_real, *,
                       centre: bool = False, scale_floor: float = 0.0, deltas: int = 0) -> tuple[dict, jax.Array]:
     """How far the generator has moved and how its samples compare with the real data.

@@ -22,6 +22,7 @@ from ..discriminator import Discriminator, average_finite
 from ..generator import GeneratedBatch, GeneratorParams, path_frames, prior_score, sequence_hmm
 from .discriminators import get_discriminator
 from .view import discriminator_view, draw_generated
+from ..._jit import jit
 
 __all__ = ["generator_losses", "generator_gradient", "generator_gradients", "trajectory_cotangents",
            "gradient_variance"]
@@ -224,7 +225,7 @@ def _order(deltas):
     return deltas if isinstance(deltas, tuple) else int(deltas)
 
 
-@partial(jax.jit, static_argnames=("kind", "estimators", "generator_loss", "num_repeats", "deltas"))
+@partial(jit, static_argnames=("kind", "estimators", "generator_loss", "num_repeats", "deltas"))
 def _repeat_gradients(key, gen, disc, mask, kind, estimators, generator_loss, num_repeats, deltas=0):
     def one(k):
         fake = draw_generated(k, gen, mask, deltas=deltas)

@@ -27,6 +27,7 @@ from .checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION,
 from .diagnostics import epoch_diagnostics, velocity_log_spectrum
 from .state import DIAGNOSTIC_FIELDS, HISTORY_FIELDS, AdversarialInfo, Batch, StepInfo
 from .view import discriminator_view, standardise_batch
+from ..._jit import jit
 
 __all__ = ["fit_adversarial"]
 
@@ -89,7 +90,7 @@ def _placeholder_hyper(q: int, d: int, dtype) -> HHMMHyper:
                      jnp.zeros((q, d), dtype), jnp.zeros((q, d), dtype))
 
 
-@jax.jit
+@jit
 def _minibatch(x, mask, idx) -> Batch:
     # One compiled gather per step (two eager indexing operations cost more than the step's dispatch).
     return Batch(x[idx], mask[idx])

@@ -1,0 +1,58 @@
+"""posehmm._jit: per-program XLA options, dropped where unknown, and nested calls that inline."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from posehmm._jit import FAST_COMPILE, accepted_options, jit
+
+
+def _f(x, *, power: int = 2):
+    return jnp.sum(jnp.sin(x) ** power)
+
+
+def test_unknown_options_are_dropped_and_known_ones_kept():
+    assert accepted_options({"xla_posehmm_no_such_option": True}) == {}
+    both = accepted_options({**FAST_COMPILE, "xla_posehmm_no_such_option": True})
+    assert "xla_posehmm_no_such_option" not in both
+    assert set(both) <= set(FAST_COMPILE)
+
+
+def test_top_level_and_nested_calls_give_the_plain_jits_values():
+    f = jit(_f, static_argnames="power")
+    x = jnp.linspace(0.0, 1.0, 7)
+    want = float(jax.jit(_f, static_argnames="power")(x, power=3))
+    assert float(f(x, power=3)) == pytest.approx(want, rel=1e-12, abs=0)
+    # under jit, vmap and grad (tracer arguments): the plain jit, which the outer program inlines
+    assert float(jax.jit(lambda y: f(y, power=3))(x)) == pytest.approx(want, rel=1e-12, abs=0)
+    np.testing.assert_allclose(np.asarray(jax.vmap(lambda y: f(y, power=3))(x[:, None])), np.sin(np.asarray(x)) ** 3,
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(jax.grad(lambda y: f(y, power=2))(x)),
+                               np.sin(2 * np.asarray(x)), rtol=1e-12)
+    # under a trace that no argument shows (a constant captured by the outer program)
+    const = np.linspace(0.0, 1.0, 7)
+    assert float(jax.jit(lambda y: y * f(const, power=3))(jnp.float64(2.0))) == pytest.approx(2 * want, rel=1e-12)
+
+
+def test_decorator_forms_and_the_compiled_programs_cache():
+    @jit
+    def g(x):
+        return x * 2.0
+
+    @partial(jit, static_argnames="n")
+    def h(x, n):
+        return x ** n
+
+    assert float(g(jnp.float64(1.5))) == 3.0
+    assert float(h(jnp.float64(2.0), n=3)) == 8.0
+    assert g.__name__ == "g" and g.__wrapped__ is not None
+    before = h._cache_size()
+    h(jnp.float64(3.0), n=3)
+    assert h._cache_size() == before              # same shapes and static values: nothing new compiled
+    h(jnp.float64(3.0), n=4)
+    assert h._cache_size() == before + 1
