@@ -68,10 +68,10 @@ def pytest_cmdline_main(config):
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 """XLA flags of the default suite (``-m 'not slow'``, pyproject's addopts): its programs are small and
 run once, and most of its cold time is compilation, which these cut by about 30 % (measured: 164 s ->
-115-118 s). The slow set keeps XLA's default optimisation: at level 0 HHMM-A's generator gradients
-come out non-finite on real walking (tests/test_adversarial.py): XLA miscompiles
-``jit(grad(log_likelihood))`` with respect to the frames (NaN at some frames of even a 2-state 1-D
-HMM, while each part compiled alone is right; benchmarks/README.md). Set before the backend starts (the
+115-118 s). The slow set keeps XLA's default optimisation: at level 0 HHMM-A's generator does not
+move in ``test_synthetic_truth_is_approached`` (tests/test_adversarial.py), and with the fusion emitters
+on, level 0 miscompiles ``jit(grad(log_likelihood))`` with respect to the frames
+(tests/test_jit.py; benchmarks/README.md). Set before the backend starts (the
 first computation comes at collection), inherited by the ``posehmm`` subprocesses; a user's own
 ``XLA_FLAGS`` is kept."""
 

@@ -56,3 +56,24 @@ def test_decorator_forms_and_the_compiled_programs_cache():
     assert h._cache_size() == before              # same shapes and static values: nothing new compiled
     h(jnp.float64(3.0), n=4)
     assert h._cache_size() == before + 1
+
+
+def test_the_gradient_of_the_likelihood_with_respect_to_the_frames_compiles_right():
+    """A program XLA:CPU has miscompiled: at ``--xla_backend_optimization_level=0`` with its fusion
+    emitters on, ``jit(grad(log_likelihood))`` with respect to the frames of this 2-state 1-D HMM gave
+    NaN or wrong values at some frames on 18 of 20 draws (jaxlib 0.10.2). With the library's
+    options (and the default suite's XLA_FLAGS) it must equal the uncompiled gradient."""
+    from posehmm.hmm.inference import log_likelihood
+    from posehmm.hmm.params import HMMParams
+
+    p = HMMParams(jnp.array([0.3335, 0.6665]), jnp.array([[0.78695228, 0.21304772], [0.1746848, 0.8253152]]),
+                  jnp.array([[2.1023793], [-2.04703176]]), jnp.array([[-0.56202382], [-0.52139735]]))
+    grad = jax.grad(lambda x: log_likelihood(p, x))
+    compiled = jit(grad)
+    for seed in range(5):
+        x = jnp.asarray(np.random.default_rng(seed).normal(0.0, 2.0, (16, 1)))
+        with jax.disable_jit():
+            want = np.asarray(grad(x))
+        got = np.asarray(compiled(x))
+        assert np.all(np.isfinite(got)), seed
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
