@@ -77,3 +77,17 @@ def test_the_gradient_of_the_likelihood_with_respect_to_the_frames_compiles_righ
         got = np.asarray(compiled(x))
         assert np.all(np.isfinite(got)), seed
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_an_eager_vmap_runs_the_program_with_its_options_and_a_staged_call_inlines():
+    """An eager ``vmap`` (TSBN's sampling vmaps its jitted sampler) runs the top-level program, with its
+    options; a call staged into another program, also through a vmap or grad, uses the plain jit."""
+    f = jit(_f, static_argnames="power")
+    xs = jnp.linspace(0.0, 1.0, 12).reshape(3, 4)
+    want = np.array([float(jax.jit(_f)(x)) for x in xs])
+    np.testing.assert_allclose(np.asarray(jax.vmap(f)(xs)), want, rtol=1e-12)
+    assert f._top is not None and f._nested is None
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(f))(xs)), want, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.grad(lambda y: f(y)))(xs[0])),
+                               np.sin(2 * np.asarray(xs[0])), rtol=1e-12)
+    assert f._nested is not None

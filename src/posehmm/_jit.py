@@ -2,17 +2,19 @@
 
 The HMM family's programs (the engine's entry points, EM, MAP-EM, the generator, the HHMM-A step,
 the trajectory solvers) are compiled with :data:`FAST_COMPILE`: most of a fit's cold time on CPU is
-XLA compiling them, and XLA:CPU's MLIR fusion emitters spend most of it. Without them (the older
-LLVM-IR emitters) they compile about 30 % faster and run as fast; the results differ from the
-emitters' only in the last bits of float64. Measured on 2 cores: an HHMM-A fit on real walking
-(40 x 60 x 48, Q = 10) compiles its programs in 8.5 s instead of 12.0 s, with the same run time; the HMM,
-HHMM-M and HHMM-A part of ``posehmm reproduce`` on walking took 261 s instead of 311 s, with the same tables.
+XLA compiling them. Without XLA:CPU's MLIR fusion emitters (the older LLVM-IR emitters) they compile
+20-30 % faster and run as fast; the results differ from the emitters' only in the last bits of
+float64. Measured on 2 cores (benchmarks/bench_compile.py, real walking, 40 x 60 x 48, Q = 10): all the
+programs of a fit compile 1.44x faster for the HMM, 1.39x for HHMM-M, 1.25x for HHMM-A (14.0 s ->
+11.2 s), with the same run time; the HMM, HHMM-M and HHMM-A part of ``posehmm reproduce`` on walking
+took 261 s instead of 311 s, with the same tables.
 
 Set ``POSEHMM_DEFAULT_XLA=1`` to compile them with XLA's defaults instead (benchmarks/bench_compile.py
 compares the two). An option this jaxlib does not know is left out (probed by compiling a one-op program, as XLA
-refuses an unknown option): the program then compiles with XLA's defaults. A call from inside
-another trace (``jit``, ``vmap``, ``grad``) uses the plain ``jax.jit`` of the function, which
-the caller's program inlines (JAX accepts compiler options on top-level programs only).
+refuses an unknown option): the program then compiles with XLA's defaults. A call that is being
+staged into another program (under ``jit``, ``scan``, ``make_jaxpr``, or a ``vmap`` or ``grad`` inside
+one) uses the plain ``jax.jit`` of the function, which the caller's program inlines (JAX accepts
+compiler options on top-level programs only); an eager ``vmap`` keeps the options.
 """
 
 from __future__ import annotations
@@ -45,8 +47,22 @@ def accepted_options(options: dict) -> dict:
     return _accepted(tuple(sorted(options.items())))
 
 
-def _traced(args, kwargs) -> bool:
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves((args, kwargs)))
+def _staging_tracer_type():
+    try:
+        from jax.interpreters.partial_eval import DynamicJaxprTracer
+    except ImportError:                  # a jax without it: every tracer takes the plain path
+        return jax.core.Tracer
+    return DynamicJaxprTracer
+
+
+_STAGING = _staging_tracer_type()
+
+
+def _staged(args, kwargs) -> bool:
+    """Whether an argument is being staged into another program (``jit``, ``scan``, ``make_jaxpr``).
+    Other tracers (an eager ``vmap``, whose batching rule runs the program at top level with its
+    options, or an eager ``grad``, which the ``ValueError`` fallback handles) try the top level."""
+    return any(isinstance(leaf, _STAGING) for leaf in jax.tree_util.tree_leaves((args, kwargs)))
 
 
 class Jit:
@@ -82,11 +98,11 @@ class Jit:
         return self._nested
 
     def __call__(self, *args, **kwargs):
-        if _traced(args, kwargs):
+        if _staged(args, kwargs):
             return self._plain()(*args, **kwargs)
         try:
             return self._top_level()(*args, **kwargs)
-        except ValueError as exc:            # under a trace that none of the arguments shows
+        except ValueError as exc:            # staged after all (a vmap or grad under a jit, a closure)
             if "compiler_options" not in str(exc):
                 raise
             return self._plain()(*args, **kwargs)
