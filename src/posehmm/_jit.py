@@ -66,8 +66,9 @@ def _staged(args, kwargs) -> bool:
 
 
 class Jit:
-    """``fun`` compiled with the accepted ``options`` when called at top level, and as the plain
-    ``jax.jit`` (or ``eqx.filter_jit``) of ``fun`` when called under another trace. Both are built at
+    """``fun`` compiled with the accepted ``options`` when called at top level (an eager ``vmap``
+    included), and as the plain ``jax.jit`` (or ``eqx.filter_jit``) of ``fun`` when staged into another
+    program. Both are built at
     the first call (the probe compiles, so not at import); attributes such as ``lower`` and
     ``_cache_size`` are the top-level program's."""
 
